@@ -1,0 +1,1 @@
+"""Benchmark harness: scenarios, the closed-loop runner, sweeps, tables and the CLI."""
