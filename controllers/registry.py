@@ -1,0 +1,58 @@
+"""Name -> controller class registry, the one place that knows every algorithm."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from controllers.base import Controller
+from models.errors import ConfigError
+from models.params import NOMINAL, LumpedParams
+
+ALGORITHMS = ("mpc-no", "mpc-npln", "mpc-npla", "ctc-pid", "ctc-pid2dof")
+MPC_ALGORITHMS = ("mpc-no", "mpc-npln", "mpc-npla")
+
+
+def _classes(algo: str) -> tuple[type, type]:
+    if algo in MPC_ALGORITHMS:
+        from controllers import mpc
+
+        cls = {"mpc-no": mpc.MpcNO, "mpc-npln": mpc.MpcNPLn, "mpc-npla": mpc.MpcNPLa}[algo]
+        return cls, mpc.MpcConfig
+    if algo == "ctc-pid":
+        from controllers import ctc
+
+        return ctc.CtcPid, ctc.CtcPidConfig
+    if algo == "ctc-pid2dof":
+        from controllers import ctc
+
+        return ctc.CtcPid2dof, ctc.CtcPid2dofConfig
+    raise ConfigError(f"algo: unknown algorithm {algo!r}; valid: {', '.join(ALGORITHMS)}")
+
+
+def config_class(algo: str) -> type:
+    """The frozen config dataclass of an algorithm."""
+    return _classes(algo)[1]
+
+
+def option_names(algo: str) -> tuple[str, ...]:
+    """The option names the algorithm's config accepts."""
+    return tuple(f.name for f in dataclasses.fields(config_class(algo)))
+
+
+def make_config(algo: str, options: dict[str, Any]) -> Any:
+    """Build and validate an algorithm's config from options (unknown keys are an error)."""
+    cfg_cls = config_class(algo)
+    names = set(option_names(algo))
+    unknown = sorted(set(options) - names)
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: not an option of {algo}; valid: {', '.join(sorted(names))}")
+    return cfg_cls(**options)
+
+
+def make_controller(
+    algo: str, Tc: float, options: dict[str, Any] | None = None, params: LumpedParams = NOMINAL
+) -> Controller:
+    """Instantiate a registered controller with the given options, sampling period and model."""
+    cls, _ = _classes(algo)
+    return cls(make_config(algo, options or {}), Tc, params)
