@@ -91,7 +91,9 @@ def pair(value: Any, field: str, positive: bool = True, allow_zero: bool = False
     try:
         a, b = (float(v) for v in value)
     except (TypeError, ValueError):
-        raise ConfigError(f"{field}: must be a number or two numbers (one per joint), got {value!r}") from None
+        raise ConfigError(
+            f"{field}: must be a number or two numbers (one per joint), got {value!r}"
+        ) from None
     for v in (a, b):
         bad = not math.isfinite(v) or (positive and (v < 0 if allow_zero else v <= 0))
         if bad:

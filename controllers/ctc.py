@@ -110,11 +110,15 @@ class CtcPid2dofConfig:
     """Conditional integration: freeze a joint's integral while its torque is driven into saturation."""
     t_f: float = 0.15
     """Time constant T_F of the prefilter 1/(T_F s + 1) on each joint's reference, T_F > 0 [s]."""
+    feedforward: bool = True
+    """Take the reference velocity and acceleration from the filter state (ASSUMPTIONS.md §7);
+    False feeds the filtered position only (zero velocity and acceleration references)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "alpha", pair(self.alpha, "alpha"))
         _check_flag(self.coulomb_compensation, "coulomb_compensation")
         _check_flag(self.anti_windup, "anti_windup")
+        _check_flag(self.feedforward, "feedforward")
         t_f = self.t_f
         if isinstance(t_f, bool) or not isinstance(t_f, (int, float)) or not (math.isfinite(t_f) and t_f > 0):
             raise ConfigError(f"t_f: must be a finite number > 0 [s], got {t_f!r}")
@@ -403,6 +407,7 @@ class CtcPid2dof(_CtcPidLaw):
             raise ConfigError(f"config: must be a CtcPid2dofConfig, got {type(config).__name__}")
         super().__init__(config, Tc, params)
         self.prefilter = SetpointPrefilter(config.t_f, self.Tc)
+        self._feedforward = config.feedforward
         """The reference prefilter; its state is the filtered reference r_f [rad]."""
 
     def reset(self, x0: np.ndarray, u_prev: np.ndarray | None = None) -> None:
@@ -416,4 +421,6 @@ class CtcPid2dof(_CtcPidLaw):
         q1, q2, w1, w2 = _state(x)
         r1, r2 = ref.q[0].tolist()
         f1, f2, fd1, fd2, fdd1, fdd2 = self.prefilter.step(r1, r2)
+        if not self._feedforward:
+            fd1 = fd2 = fdd1 = fdd2 = 0.0
         return self._law(t0, q1, q2, w1, w2, f1, f2, fd1, fd2, fdd1, fdd2)

@@ -1,0 +1,244 @@
+"""Dense QP backends for the MPC controllers: proxsuite's dense API (kept warm) or any qpsolvers solver.
+
+Every backend solves
+
+    min_x  1/2 x' H x + g' x   s.t.   l <= C x <= u,   lb <= x <= ub
+
+with infinite bounds allowed. Before solving, the problem is Jacobi-scaled, ``x = D xs`` with
+``D = diag(H)^-1/2``, so that the scaled Hessian has a unit diagonal: the MPC Hessians of this
+project have entries of order 1e-4 (torques in [N m]) and an absolute dual-residual tolerance
+would otherwise leave the solution uncertain by ``eps / lambda_min(H)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.errors import ConfigError
+
+PROXSUITE = "proxsuite"
+"""The name of the built-in proxsuite dense backend (distinct from qpsolvers' 'proxqp')."""
+RETRY_EPS_ABS = 1e-9
+"""Tolerance of ProxsuiteDense's one cold retry after an unsolved warm-started attempt."""
+MAX_ITER_IN = 20
+"""ProxQP inner iterations per outer one (normal MPC solves need 1-3): bounds a stalled solve's time."""
+
+
+def installed_solvers() -> tuple[str, ...]:
+    """Names accepted as ``MpcConfig.solver``: 'proxsuite' plus qpsolvers' available solvers."""
+    try:
+        import qpsolvers
+    except ImportError:  # pragma: no cover - qpsolvers is a declared dependency
+        return (PROXSUITE,)
+    return (PROXSUITE, *sorted(qpsolvers.available_solvers))
+
+
+def check_solver(name: str) -> None:
+    """Raise a ConfigError naming ``solver`` unless ``name`` is an installed backend."""
+    names = installed_solvers()
+    if not isinstance(name, str) or name not in names:
+        raise ConfigError(f"solver: {name!r} is not an installed QP solver; installed: {', '.join(names)}")
+
+
+class QpSolveError(RuntimeError):
+    """A QP backend did not return a finite solution (the message says why)."""
+
+
+@dataclass(slots=True)
+class QpSolution:
+    """A QP backend's answer."""
+
+    x: np.ndarray
+    """Primal solution in the original (unscaled) variables, (n,)."""
+    status: str
+    """Backend status, e.g. 'PROXQP_SOLVED' or 'found'."""
+    iterations: int
+    """Backend iterations (0 when the backend does not report them)."""
+    note: str | None = None
+    """What a backend had to do beyond its normal solve (a retry, another solver), or None."""
+
+
+class ProxsuiteDense:
+    """proxsuite's dense ProxQP, allocated once and warm-started from its previous result.
+
+    Parameters
+    ----------
+    n : number of variables.
+    n_in : number of two-sided inequality rows of C.
+    eps_abs : absolute stopping tolerance of the scaled problem (primal, dual and duality gap).
+    max_iter : iteration cap of ProxQP.
+    """
+
+    name = PROXSUITE
+
+    def __init__(self, n: int, n_in: int, eps_abs: float = 1e-11, max_iter: int = 50) -> None:
+        from proxsuite import proxqp
+
+        self._proxqp = proxqp
+        self.n, self.n_in = n, n_in
+        self._eps_abs, self._max_iter = eps_abs, max_iter
+        self._solved = proxqp.QPSolverOutput.PROXQP_SOLVED
+        self._qp = self._allocate(eps_abs, max_iter)
+        self._initialised = False
+
+    def _allocate(self, eps_abs: float, max_iter: int):  # noqa: ANN202 - a proxqp.dense.QP
+        proxqp = self._proxqp
+        qp = proxqp.dense.QP(self.n, 0, self.n_in, True)
+        s = qp.settings
+        s.eps_abs = eps_abs
+        s.eps_rel = 0.0
+        # The default stopping test ignores the duality gap; one problem came back "solved" 1.5e-2
+        # from its optimum without this (proxsuite 0.8.0).
+        s.check_duality_gap = True
+        s.eps_duality_gap_abs = eps_abs
+        s.eps_duality_gap_rel = 0.0
+        s.max_iter = max_iter  # outer (augmented Lagrangian) iterations
+        s.max_iter_in = MAX_ITER_IN  # inner iterations per outer one: bounds the worst-case time
+        # The MPC QPs are feasible (dU = 0 meets the hard limits, slacks relax the soft ones) and
+        # bounded (H > 0) by construction, so an infeasibility verdict is a false alarm: with the
+        # default 1e-4 thresholds proxsuite 0.8.0 declared a soft-constrained MPC QP primal
+        # infeasible that daqp and quadprog solved. Keep the tests but make them unreachable.
+        s.eps_primal_inf = 1e-14
+        s.eps_dual_inf = 1e-14
+        s.verbose = False
+        # Cold solves start from the equality-constrained guess: from the all-zero start (what
+        # WARM_START_WITH_PREVIOUS_RESULT means on a fresh object) proxsuite 0.8.0 declared a
+        # feasible soft-constrained MPC QP primal infeasible even with the thresholds above.
+        s.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
+        return qp
+
+    def reset(self) -> None:
+        """Forget the warm start (a fresh problem object: init() alone keeps the previous result)."""
+        self._qp = self._allocate(self._eps_abs, self._max_iter)
+        self._initialised = False
+
+    def solve(
+        self,
+        H: np.ndarray,
+        g: np.ndarray,
+        C: np.ndarray,
+        l: np.ndarray,
+        u: np.ndarray,
+        lb: np.ndarray,
+        ub: np.ndarray,
+    ) -> QpSolution:
+        """Solve the scaled problem; ``update()`` + warm start after the first call.
+
+        If ProxQP stops unsolved on finite data (degenerate problems, e.g. a near-zero-width output
+        band, can stall its augmented Lagrangian at 1e-11), the problem is solved once more from a
+        cold start at the looser ``RETRY_EPS_ABS``, then by daqp (an exact active-set method) if it
+        is installed; the answer's ``note`` says so. Otherwise a QpSolveError is raised.
+        """
+        d = 1.0 / np.sqrt(np.diagonal(H))
+        Hs = H * d[:, None] * d
+        gs = g * d
+        Cs = C * d
+        lbs = lb / d
+        ubs = ub / d
+        qp = self._qp
+        if self._initialised:
+            qp.update(H=Hs, g=gs, C=Cs, l=l, u=u, l_box=lbs, u_box=ubs)
+            qp.solve()
+        else:
+            # Solve right after init(), then switch to warm starts: with WARM_START_WITH_PREVIOUS_RESULT,
+            # update() before the first solve() segfaulted in proxsuite 0.8.0.
+            qp.init(Hs, gs, None, None, Cs, l, u, lbs, ubs)
+            qp.solve()
+            qp.settings.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            self._initialised = True
+        info = qp.results.info
+        status = info.status
+        if status == self._solved:
+            x = qp.results.x * d
+            if np.isfinite(x).all():
+                return QpSolution(x, status.name, int(info.iter))
+        self.reset()  # a failed solve must not seed the next warm start
+        first = f"proxsuite {status.name}"
+        data = (Hs, gs, Cs)
+        if not all(np.isfinite(a).all() for a in data) or np.isnan(l).any() or np.isnan(u).any():
+            raise QpSolveError(f"{first}: non-finite QP data")
+        retry = self._allocate(max(self._eps_abs, RETRY_EPS_ABS), 2 * self._max_iter)
+        retry.init(Hs, gs, None, None, Cs, l, u, lbs, ubs)
+        retry.solve()
+        rinfo = retry.results.info
+        x = retry.results.x * d
+        iters = int(info.iter + rinfo.iter)
+        if rinfo.status == self._solved and np.isfinite(x).all():
+            return QpSolution(x, rinfo.status.name, iters, f"{first}; solved again at eps {RETRY_EPS_ABS:g}")
+        second = f"{first}, then {rinfo.status.name} at eps {RETRY_EPS_ABS:g}"
+        if "daqp" not in installed_solvers():
+            raise QpSolveError(second)
+        sol = QpsolversBackend("daqp").solve(H, g, C, l, u, lb, ub)
+        return QpSolution(sol.x, "found", iters, f"{second}; solved by daqp")
+
+
+class QpsolversBackend:
+    """Any solver of qpsolvers (daqp, quadprog, osqp, proxqp, ...), called afresh each time.
+
+    Two-sided rows of ``C`` become one-sided rows of ``G x <= h``; infinite bounds are dropped.
+    """
+
+    def __init__(self, name: str, eps_abs: float = 1e-11) -> None:
+        import qpsolvers
+
+        check_solver(name)
+        if name == PROXSUITE:
+            raise ConfigError("solver: use ProxsuiteDense for 'proxsuite'")
+        self.name = name
+        self._qpsolvers = qpsolvers
+        self._kwargs: dict[str, object] = {}
+        if name == "daqp":
+            self._kwargs = {"primal_tol": 1e-12}  # the default 1e-6 left MPC output limits 2e-7 rad off
+        elif name == "osqp":
+            self._kwargs = {"eps_abs": eps_abs, "eps_rel": 0.0, "polish": True, "max_iter": 100000}
+        elif name in ("proxqp", "piqp", "clarabel"):
+            self._kwargs = {"eps_abs": eps_abs, "eps_rel": 0.0}
+
+    def reset(self) -> None:
+        """Nothing is kept between calls."""
+
+    def solve(
+        self,
+        H: np.ndarray,
+        g: np.ndarray,
+        C: np.ndarray,
+        l: np.ndarray,
+        u: np.ndarray,
+        lb: np.ndarray,
+        ub: np.ndarray,
+    ) -> QpSolution:
+        """Solve the scaled problem with the named qpsolvers backend."""
+        d = 1.0 / np.sqrt(np.diagonal(H))
+        Hs = H * d[:, None] * d
+        # Box bounds become rows too (not every backend takes infinite lb/ub).
+        rows = np.vstack([C * d, np.diag(d)])
+        lower = np.concatenate([l, lb])
+        upper = np.concatenate([u, ub])
+        up = np.isfinite(upper)
+        lo = np.isfinite(lower)
+        G = np.vstack([rows[up], -rows[lo]])
+        h = np.concatenate([upper[up], -lower[lo]])
+        problem = self._qpsolvers.Problem(Hs, g * d, G if len(h) else None, h if len(h) else None)
+        try:
+            sol = self._qpsolvers.solve_problem(problem, solver=self.name, **self._kwargs)
+        except Exception as exc:  # a backend error is a failed solve, handled by the fallback
+            raise QpSolveError(f"{self.name}: {type(exc).__name__}: {exc}") from exc
+        if not sol.found or sol.x is None:
+            raise QpSolveError(f"{self.name}: no solution found")
+        x = np.asarray(sol.x, dtype=float) * d
+        if not np.isfinite(x).all():
+            raise QpSolveError(f"{self.name}: non-finite solution")
+        return QpSolution(x, "found", 0)
+
+
+def make_backend(name: str, n: int, n_in: int, eps_abs: float = 1e-11) -> ProxsuiteDense | QpsolversBackend:
+    """The backend called ``name`` for a problem with ``n`` variables and ``n_in`` rows of C."""
+    check_solver(name)
+    if not (math.isfinite(eps_abs) and eps_abs > 0.0):
+        raise ConfigError(f"qp_eps_abs: must be a finite number > 0, got {eps_abs!r}")
+    if name == PROXSUITE:
+        return ProxsuiteDense(n, n_in, eps_abs)
+    return QpsolversBackend(name, eps_abs)

@@ -1,0 +1,79 @@
+"""Tests of bench.scenarios: references, disturbances and parsing."""
+
+import numpy as np
+import pytest
+
+from bench.scenarios import Scenario, canonical_disturbance, default_horizon, parse_delay, parse_levels
+from models.errors import ConfigError
+from models.params import NOMINAL, P1
+
+
+def test_cubic_reference_hits_levels_and_is_smooth():
+    """The cubic reference starts and ends each move at its levels, with consistent derivatives."""
+    sc = Scenario(ref="cubic")
+    t = np.arange(0, 2.5 + 1e-12, 1e-4)
+    q, qd, qdd = sc.reference(t)
+    for t_at, level in ((0.1, sc.levels[0]), (0.65, sc.levels[1]), (1.49, sc.levels[1]), (2.2, sc.levels[2])):
+        np.testing.assert_allclose(q[int(round(t_at / 1e-4))], level, atol=1e-12)
+    edges = np.array([0.15, 0.65, 1.5, 2.0])
+    away = np.abs(t[:, None] - edges).min(axis=1) > 3e-4  # qdd jumps at the ends of each move
+    np.testing.assert_allclose(np.gradient(q, t, axis=0)[away], qd[away], atol=1e-6)
+    np.testing.assert_allclose(np.gradient(qd, t, axis=0)[away], qdd[away], atol=1e-3)
+    assert np.abs(np.diff(q, axis=0)).max() < 1e-3
+
+
+def test_step_reference_jumps_at_change_times():
+    """The step reference holds each level and jumps exactly at the change time."""
+    sc = Scenario(ref="step")
+    q, qd, qdd = sc.reference(np.array([0.0, 0.1499, 0.15, 1.4999, 1.5, 2.5]))
+    np.testing.assert_allclose(q, [[0, 0], [0, 0], [1.13, 1.10], [1.13, 1.10], [1.05, 2.86], [1.05, 2.86]])
+    assert not qd.any() and not qdd.any()
+
+
+def test_disturbances_map_to_plants_and_torques():
+    """Cf and Cf+Zu use the nominal plant, Cf+P1 the P1 set; Zu adds 4 N m on joint 2 from 1.25 s."""
+    assert Scenario(dist="Cf").plant_params == NOMINAL
+    assert Scenario(dist="P1").plant_params == P1
+    zu = Scenario(dist="Zu")
+    assert zu.dist == "Cf+Zu"
+    assert zu.external_torque(1.245) == (0.0, 0.0)
+    assert zu.external_torque(1.25) == (0.0, 4.0)
+    assert Scenario(dist="Cf").external_torque(2.0) == (0.0, 0.0)
+    assert Scenario(dist="payload:1.5").payload[0] == 1.5
+
+
+@pytest.mark.parametrize("bad", ["zu", "Cf+Q", "payload:", "payload:-1", "payload:abc"])
+def test_bad_disturbance_names_the_field(bad):
+    """An unknown disturbance is a ConfigError naming 'dist' and listing the valid ones."""
+    with pytest.raises(ConfigError, match="dist"):
+        canonical_disturbance(bad)
+
+
+def test_delay_and_levels_parsing():
+    """Delays are 0, Tc or whole samples; levels are 'q1,q2;...' pairs; bad text is an error."""
+    assert parse_delay("0", 0.005) == 0
+    assert parse_delay("Tc", 0.005) == 1
+    assert parse_delay("3", 0.005) == 3
+    for bad in ("-1", "x", "1.5"):
+        with pytest.raises(ConfigError, match="delay"):
+            parse_delay(bad, 0.005)
+    assert parse_levels("0,0;1,2") == ((0.0, 0.0), (1.0, 2.0))
+    for bad in ("0,0", "0,0;1", "a,b;1,2", "0,0;1,2,3"):
+        with pytest.raises(ConfigError, match="levels"):
+            parse_levels(bad)
+
+
+def test_default_horizons_follow_the_paper():
+    """N = 12, 18, 26 at Tc = 0.01, 0.005, 0.0025 s."""
+    assert [default_horizon(t) for t in (0.01, 0.005, 0.0025)] == [12, 18, 26]
+    assert default_horizon(0.002) == 45
+
+
+def test_scenario_validation():
+    """Bad scenario fields raise ConfigError naming the field."""
+    with pytest.raises(ConfigError, match="ref"):
+        Scenario(ref="ramp")
+    with pytest.raises(ConfigError, match="plant"):
+        Scenario(plant="bullet")
+    with pytest.raises(ConfigError, match="levels"):
+        Scenario(levels=((0, 0), (1, 1)))
