@@ -18,9 +18,23 @@ class Claim:
     holds: bool | None
     """True = reproduced, False = not reproduced, None = results missing."""
     evidence: str
+    explanation: str = ""
+    """Our best explanation, shown when the claim is not reproduced."""
 
 
 Lookup = Callable[[Cell], dict | None]
+
+DELAY_EXPLANATION = (
+    "At fixed N the delay-aware MPC's ISE with tau_u = Tc is "
+    "about the same or lower. The cubic reference is known over the horizon, so the delay costs little "
+    "tracking, while it removes one sample of the horizon in which the torque acts; for these weights a "
+    "shorter effective horizon makes the MPC markedly more aggressive (at Tc = 0.01 s, Cf+Zu, no delay: "
+    "ISE 5.6e-5, 7.1e-5, 9.6e-5, 1.33e-4 for N = 10..13). Compared at equal effective horizon (delay at "
+    "N + 1 against no delay at N) the delay raises ISE by 19-57 % in every case. With a prediction model "
+    "integrated in 10 substeps the delay still lowers ISE at fixed N (7.7e-5 -> 6.5e-5, Tc = 0.01 s, "
+    "Cf+Zu), so the one-step Euler model (3) is not the cause. "
+    "Reproduce with `python -m bench sweep --grid grids/delay_vs_horizon.toml`."
+)
 
 
 def _ise(lookup: Lookup, cell: Cell) -> float:
@@ -145,22 +159,26 @@ def check_claims(lookup: Lookup, plant: str = "mujoco") -> list[Claim]:
         )
     )
 
-    # 6/7. Table 5: MPC ISE falls as Tc falls; the delay raises ISE, less at smaller Tc.
+    # 6/7/8. Table 5: MPC ISE falls as Tc falls; the delay raises ISE, less at smaller Tc.
     tcs = ("0.01", "0.005", "0.0025")
-    checks6, ev6, checks7, ev7 = [], [], [], []
+    checks6, ev6 = [], []
+    delay_checks: dict[str, list] = {"MPC": [], "CTC": []}
+    delay_ev: dict[str, list] = {"MPC": [], "CTC": []}
     for col in ("MPC-NPL Cf+Zu", "MPC-NPL Cf+P1", "CTC-PID Zu", "CTC-PID P1"):
-        ratios = []
-        for delay in ("0", "Tc"):
-            vals = [_ise(lookup, _find(cells, 5, f"Tc={tc}, delay={delay}", col)) for tc in tcs]
-            if col.startswith("MPC"):
+        family = col[:3]
+        if family == "MPC":
+            for delay in ("0", "Tc"):
+                vals = [_ise(lookup, _find(cells, 5, f"Tc={tc}, delay={delay}", col)) for tc in tcs]
                 checks6.append(_cmp(vals[0] > vals[1] > vals[2], *vals))
                 ev6.append(f"{col} delay={delay}: " + " > ".join(f"{v:.3e}" for v in vals))
+        ratios = []
         for tc in tcs:
             i0 = _ise(lookup, _find(cells, 5, f"Tc={tc}, delay=0", col))
             i1 = _ise(lookup, _find(cells, 5, f"Tc={tc}, delay=Tc", col))
             ratios.append(i1 / i0)
-        checks7.append(_cmp(all(r > 1 for r in ratios) and ratios[0] > ratios[1] > ratios[2], *ratios))
-        ev7.append(
+        ok = all(r > 1 for r in ratios) and ratios[0] > ratios[1] > ratios[2]
+        delay_checks[family].append(_cmp(ok, *ratios))
+        delay_ev[family].append(
             f"{col}: ISE(delay)/ISE(0) = "
             + ", ".join(f"{r:.3f}" for r in ratios)
             + " for Tc = 0.01, 0.005, 0.0025"
@@ -168,12 +186,10 @@ def check_claims(lookup: Lookup, plant: str = "mujoco") -> list[Claim]:
     claims.append(
         Claim("mpc_tc_effect", "MPC ISE falls as Tc falls (Table 5)", _verdict(checks6), "; ".join(ev6))
     )
-    claims.append(
-        Claim(
-            "delay_effect",
-            "The delay tau_u = Tc raises ISE, and less so at smaller Tc (Table 5, ratio ISE(delay)/ISE(0))",
-            _verdict(checks7),
-            "; ".join(ev7),
-        )
-    )
+    for family, key, name, why in (
+        ("MPC", "delay_effect_mpc", "MPC-NPLn (delay-aware model)", DELAY_EXPLANATION),
+        ("CTC", "delay_effect_ctc", "CTC-PID", ""),
+    ):
+        statement = f"The delay tau_u = Tc raises the ISE of {name}, and less so at smaller Tc (Table 5)"
+        claims.append(Claim(key, statement, _verdict(delay_checks[family]), "; ".join(delay_ev[family]), why))
     return claims

@@ -1,4 +1,4 @@
-"""Per-step cost of the MPC controllers on a realistic closed loop (paper settings n=2, N=18, Nu=2, Tc=5 ms).
+"""Per-step cost of every controller on a realistic closed loop (paper settings n=2, N=18, Nu=2, Tc=5 ms).
 
 The plant is the analytic model with Coulomb friction (the paper's Cf) integrated by Euler at
 Tp = 0.1 ms, plus the Zu torque (+4 N m on joint 2) from half time; the reference is a train of
@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from controllers.base import Reference
+from controllers.ctc import CtcPid, CtcPid2dof, CtcPid2dofConfig, CtcPidConfig
 from controllers.mpc import MpcConfig, MpcNO, MpcNPLa, MpcNPLn
 from controllers.qp import installed_solvers
 from models.dynamics import EddmModel
@@ -30,6 +31,8 @@ ZU = 4.0  # [N m] on joint 2
 WARMUP = 100  # samples run (and discarded) before timing
 
 CASES: tuple[tuple[str, type, dict[str, Any], float], ...] = (
+    ("ctc-pid", CtcPid, {}, 15.0),
+    ("ctc-pid2dof", CtcPid2dof, {}, 15.0),
     ("mpc-npla", MpcNPLa, {}, 100.0),
     ("mpc-npla k1 nrlin=10", MpcNPLa, {"nrlin": 10}, 30.0),
     ("mpc-npln proxsuite", MpcNPLn, {}, 200.0),
@@ -38,7 +41,9 @@ CASES: tuple[tuple[str, type, dict[str, Any], float], ...] = (
     ("mpc-npln delay=1", MpcNPLn, {"delay": 1}, math.nan),
     ("mpc-no", MpcNO, {}, 2000.0),
 )
-"""(label, class, MpcConfig options, target median [us] or nan)."""
+"""(label, class, config options, target median [us] or nan)."""
+CONFIGS = {CtcPid: CtcPidConfig, CtcPid2dof: CtcPid2dofConfig}
+"""Config class of each non-MPC controller (MPC ones take MpcConfig)."""
 
 
 def cubic_train(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -73,7 +78,7 @@ def _plant_step(plant: EddmModel, x: tuple[float, ...], u: np.ndarray, tau2: flo
 def _run_case(
     label: str, cls: type, options: dict[str, Any], target: float, samples: int, seed: int, repeats: int
 ) -> dict:
-    cfg = MpcConfig(**options)
+    cfg = CONFIGS.get(cls, MpcConfig)(**options)
     ctrl = cls(cfg, TC, NOMINAL)
     plant = EddmModel(NOMINAL, TP)
     n_sub = round(TC / TP)
@@ -82,7 +87,7 @@ def _run_case(
     q_r, qd_r, qdd_r = cubic_train(t)
     rng = np.random.default_rng(seed)
     noise = rng.standard_normal((samples, 4)) * np.array([1e-5, 1e-5, 1e-4, 1e-4])
-    delay = cfg.delay  # the loop delays the torque as the controller expects
+    delay = getattr(cfg, "delay", 0)  # the loop delays the torque as the controller expects
     best: dict | None = None
     for rep in range(repeats + 1):  # rep 0 is the warm-up
         n = min(WARMUP, samples) if rep == 0 else samples

@@ -44,6 +44,12 @@ KNOWN_DEVIATIONS = (
     "is available with --plant euler and the two agree to about 1e-3 rad.",
     "Jacobians are analytic (the paper used finite differences); MPC-NO is our SQP (the paper used "
     "fmincon) and MPC-NPLn's QP is proxsuite (the paper used quadprog).",
+    "CTC-PID2dof takes the feed-forward velocity and acceleration from the prefilter state (ASSUMPTIONS.md "
+    "§7); the paper does not say. Without them (feedforward = false) its ISE is 0.717 / 0.709 / 0.848 "
+    "(none / Zu / P1) against the paper's 0.7221 / 0.6953 / 0.7731; see grids/ctc2dof_variants.toml.",
+    "CTC-PID's ISE depends on the friction model of the plant far more than MPC's: its Coulomb "
+    "compensation sgn(measured velocity) fights MuJoCo's stiction near rest, while the paper's Euler plant "
+    "uses sgn() as well. `--grid paper-euler` runs every cell on the paper's Euler plant.",
     "Overshoot kappa is the largest excursion beyond the new level, in the direction of the move, as a "
     "percentage of the move, over every reference change and joint whose move is at least 0.2 rad (joint "
     "1's second move, 0.08 rad, is excluded: its excursion is the coupling from joint 2's 1.76 rad swing, "
@@ -180,6 +186,8 @@ def format_markdown(rows: dict[str, dict[str, Any]], prov: Provenance | None) ->
             claim.holds
         ]
         lines.append(f"- **{claim.statement}**: {verdict}. {claim.evidence}.")
+        if claim.holds is False and claim.explanation:
+            lines.append(f"  *Why:* {claim.explanation}")
     lines += ["", "## Known deviations from the paper", ""]
     lines += [f"- {d}" for d in KNOWN_DEVIATIONS]
     return "\n".join(lines) + "\n"

@@ -43,6 +43,68 @@ def check_solver(name: str) -> None:
         raise ConfigError(f"solver: {name!r} is not an installed QP solver; installed: {', '.join(names)}")
 
 
+POLISH_TOL = 1e-7
+"""A polished point may move at most this far from ProxQP's (scaled units) and must stay feasible to it."""
+
+
+def polish(
+    H: np.ndarray,
+    g: np.ndarray,
+    C: np.ndarray,
+    l: np.ndarray,
+    u: np.ndarray,
+    lb: np.ndarray,
+    ub: np.ndarray,
+    x: np.ndarray,
+    z: np.ndarray,
+) -> np.ndarray:
+    """The exact solution on ProxQP's active set, or ``x`` itself if that set does not check out.
+
+    ProxQP's iterates carry rounding that depends on where its buffers happen to be aligned in
+    memory, so the same problem gave answers differing in the last bits from one process to the
+    next. Solving the equality-constrained KKT system on the active set read off the multipliers
+    ``z`` (general rows first, then the box, as ProxQP orders them; z > 0 at an upper, z < 0 at a
+    lower bound) gives a point that depends only on the problem and that set: runs are then
+    bit-for-bit repeatable. The polished point is kept only if it stays within POLISH_TOL of ``x``
+    and feasible to POLISH_TOL.
+    """
+    n, n_in = len(x), len(l)
+    rows: list[np.ndarray] = []
+    rhs: list[float] = []
+    for i in np.flatnonzero(z[:n_in]):
+        bound = u[i] if z[i] > 0 else l[i]
+        if np.isfinite(bound):
+            rows.append(C[i])
+            rhs.append(bound)
+    eye = np.eye(n)
+    for j in np.flatnonzero(z[n_in : n_in + n]):
+        bound = ub[j] if z[n_in + j] > 0 else lb[j]
+        if np.isfinite(bound):
+            rows.append(eye[j])
+            rhs.append(bound)
+    m = len(rows)
+    K = np.zeros((n + m, n + m))
+    K[:n, :n] = H
+    b = np.empty(n + m)
+    b[:n] = -g
+    if m:
+        A = np.array(rows)
+        K[:n, n:] = A.T
+        K[n:, :n] = A
+        b[n:] = rhs
+    try:
+        xp = np.linalg.solve(K, b)[:n]
+    except np.linalg.LinAlgError:
+        return x
+    if not np.isfinite(xp).all() or np.abs(xp - x).max() > POLISH_TOL:
+        return x
+    cx = C @ xp
+    tol = POLISH_TOL
+    if (cx < l - tol).any() or (cx > u + tol).any() or (xp < lb - tol).any() or (xp > ub + tol).any():
+        return x
+    return xp
+
+
 class QpSolveError(RuntimeError):
     """A QP backend did not return a finite solution (the message says why)."""
 
@@ -152,7 +214,8 @@ class ProxsuiteDense:
         info = qp.results.info
         status = info.status
         if status == self._solved:
-            x = qp.results.x * d
+            xs = polish(Hs, gs, Cs, l, u, lbs, ubs, qp.results.x, qp.results.z)
+            x = xs * d
             if np.isfinite(x).all():
                 return QpSolution(x, status.name, int(info.iter))
         self.reset()  # a failed solve must not seed the next warm start

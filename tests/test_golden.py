@@ -25,7 +25,7 @@ def test_recorded_claims_follow_from_the_golden_numbers():
     """The claim verdicts stored with the golden file are what its numbers imply, all of them evaluated."""
     recorded = golden.read_claims()
     assert golden.claim_verdicts(golden.read()) == recorded
-    assert len(recorded) == 14 and all(v is not None for v in recorded.values())
+    assert len(recorded) == 16 and all(v is not None for v in recorded.values())
 
 
 def test_diff_reports_a_moved_value():

@@ -53,3 +53,14 @@ def test_missing_grid_file():
     """A missing grid file is a clear error."""
     with pytest.raises(ConfigError, match="grid: file"):
         load_grid("does-not-exist.toml")
+
+
+def test_shipped_grids_load():
+    """Every grid file in grids/ parses into valid runs."""
+    from pathlib import Path
+
+    files = sorted((Path(__file__).resolve().parents[1] / "grids").glob("*.toml"))
+    assert files
+    for path in files:
+        name, specs = load_grid(path)
+        assert name and specs

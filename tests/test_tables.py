@@ -45,7 +45,7 @@ def test_claims_hold_on_the_papers_own_numbers():
     """Fed the published numbers, the claims checker finds every claim of §3 true."""
     rows = _rows_from_paper()
     claims = check_claims(lambda cell: rows.get(cell.spec.run_id()))
-    assert len(claims) == 7
+    assert len(claims) == 8
     assert all(c.holds for c in claims), [c.key for c in claims if not c.holds]
 
 
