@@ -124,8 +124,8 @@ def check_claims(lookup: Lookup, plant: str = "mujoco") -> list[Claim]:
     # 4. Table 3: MPC better than CTC-PID under Zu and P1; CTC-PID better without disturbance.
     checks, ev = [], []
     for ctc_row, mpc_row, mpc_better in (("none", "Cf", False), ("Zu", "Cf+Zu", True), ("P1", "Cf+P1", True)):
-        c = _ise(lookup, _find(cells, 3, ctc_row, "CTC-PID"))
-        m = _ise(lookup, _find(cells, 3, mpc_row, "MPC-NPLn"))
+        c = _ise(lookup, _find(cells, 3, f"{ctc_row} / {mpc_row}", "CTC-PID"))
+        m = _ise(lookup, _find(cells, 3, f"{ctc_row} / {mpc_row}", "MPC-NPLn"))
         checks.append(_cmp((m < c) if mpc_better else (c < m), c, m))
         ev.append(f"{ctc_row}: CTC-PID {c:.3e} vs MPC-NPLn {m:.3e}")
     claims.append(
@@ -140,7 +140,8 @@ def check_claims(lookup: Lookup, plant: str = "mujoco") -> list[Claim]:
     # 5. Table 4: MPC better than CTC-PID2dof for steps, with smaller overshoot under P1.
     checks, ev = [], []
     for ctc_row, mpc_row in (("none", "Cf"), ("Zu", "Cf+Zu"), ("P1", "Cf+P1")):
-        cc, mc = _find(cells, 4, ctc_row, "CTC-PID2dof"), _find(cells, 4, mpc_row, "MPC-NPLn")
+        row = f"{ctc_row} / {mpc_row}"
+        cc, mc = _find(cells, 4, row, "CTC-PID2dof"), _find(cells, 4, row, "MPC-NPLn")
         c, m = _ise(lookup, cc), _ise(lookup, mc)
         checks.append(_cmp(m < c, c, m))
         ev.append(f"{ctc_row}: CTC-PID2dof {c:.4f} vs MPC-NPLn {m:.4f}")

@@ -48,6 +48,13 @@ def _mpc(algo: str, scen: _Scenario, Nu: int, N: int | None = None) -> RunSpec:
     return RunSpec.make(algo, scen, Nu=Nu, N=N)
 
 
+SIDE_BY_SIDE = {
+    name: f"{ctc} / {mpc}"
+    for ctc, mpc in (("none", "Cf"), ("Zu", "Cf+Zu"), ("P1", "Cf+P1"))
+    for name in (ctc, mpc)
+}
+"""Tables 3 and 4 put CTC's disturbance (its model has Coulomb friction) beside MPC's on one row."""
+
 PAPER_PLANTS = {"paper": "mujoco", "paper-euler": "euler"}
 """Grid names of the paper grid on each plant."""
 
@@ -78,7 +85,14 @@ def paper_cells(plant: str = "mujoco") -> list[Cell]:
             algo = ALGO_NAMES[row["algorithm"]]
             spec = RunSpec.make(algo, scen) if algo == ctc else _mpc(algo, scen, 2)
             cells.append(
-                Cell(number, row["disturbance"], row["algorithm"], row["ISE"], spec, row.get("overshoot_pct"))
+                Cell(
+                    number,
+                    SIDE_BY_SIDE[row["disturbance"]],
+                    row["algorithm"],
+                    row["ISE"],
+                    spec,
+                    row.get("overshoot_pct"),
+                )
             )
     for row in tabs["table5"]["rows"]:
         Tc = float(row["Tc"])

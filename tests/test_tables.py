@@ -53,7 +53,7 @@ def test_claims_detect_a_contradiction():
     """If CTC-PID were better under Zu, the Table 3 claim is reported as not reproduced."""
     rows = _rows_from_paper()
     for cell in paper_cells():
-        if cell.table == 3 and cell.column == "CTC-PID" and cell.row == "Zu":
+        if cell.table == 3 and cell.column == "CTC-PID" and cell.row == "Zu / Cf+Zu":
             rows[cell.spec.run_id()]["ise"] = 1e-6
     claims = {c.key: c for c in check_claims(lambda cell: rows.get(cell.spec.run_id()))}
     assert claims["mpc_vs_ctc_cubic"].holds is False
