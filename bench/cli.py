@@ -56,6 +56,8 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--delay", default="0", help="computational delay: 0, Tc or D samples (default 0)")
     p.add_argument("--plant", default="mujoco", choices=PLANTS, help="simulated plant (default mujoco)")
     p.add_argument("--levels", default=None, help="reference levels 'q1,q2;q1,q2;q1,q2' [rad]")
+    p.add_argument("--changes", default=None, help="times of the reference changes [s], e.g. '0.15,1.5'")
+    p.add_argument("--t-end", type=float, default=None, help="simulation horizon [s] (default 2.5)")
     p.add_argument("--N", type=int, default=None, help="MPC prediction horizon (default 12/18/26 by Tc)")
     p.add_argument("--Nu", type=int, default=None, help="MPC control horizon (default 2)")
     p.add_argument(
@@ -101,6 +103,10 @@ def spec_from_args(a: argparse.Namespace):
     }
     if a.levels is not None:
         kwargs["levels"] = parse_levels(a.levels)
+    if a.changes is not None:
+        kwargs["t_changes"] = _floats(a.changes, "changes", count=None)
+    if a.t_end is not None:
+        kwargs["t_end"] = a.t_end
     scen = Scenario(**kwargs)
     opts: dict[str, Any] = {"N": a.N, "Nu": a.Nu, "nrlin": a.nrlin, "solver": a.solver, "t_f": a.tf}
     if a.tref is not None:

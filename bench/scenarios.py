@@ -122,17 +122,22 @@ class Scenario:
             raise ConfigError(f"tc: must be a number in (0, 0.1] [s], got {self.Tc!r}")
         if not (isinstance(self.delay, int) and self.delay >= 0):
             raise ConfigError(f"delay: must be a whole number of samples >= 0, got {self.delay!r}")
+        for name in ("t_end", "t_move", "Tp"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"{name}: must be a finite number > 0 [s], got {value!r}")
+        for name in ("zu_torque", "zu_time"):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"{name}: must be a finite number, got {getattr(self, name)!r}")
         if len(self.levels) != len(self.t_changes) + 1:
             raise ConfigError(
                 f"levels: need {len(self.t_changes) + 1} levels for {len(self.t_changes)} reference "
-                f"changes, got {len(self.levels)}"
+                f"changes (set the change times with --changes / t_changes), got {len(self.levels)}"
             )
         if list(self.t_changes) != sorted(self.t_changes) or any(
             not (0.0 <= t < self.t_end) for t in self.t_changes
         ):
             raise ConfigError(f"t_changes: must be increasing times in [0, t_end), got {self.t_changes!r}")
-        if not (self.t_move > 0.0):
-            raise ConfigError(f"t_move: must be > 0 [s], got {self.t_move!r}")
 
     # -- derived ------------------------------------------------------------------------------
     @property
