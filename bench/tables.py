@@ -49,7 +49,8 @@ KNOWN_DEVIATIONS = (
     "(none / Zu / P1) against the paper's 0.7221 / 0.6953 / 0.7731; see grids/ctc2dof_variants.toml.",
     "CTC-PID's ISE depends on the friction model of the plant far more than MPC's: its Coulomb "
     "compensation sgn(measured velocity) fights MuJoCo's stiction near rest, while the paper's Euler plant "
-    "uses sgn() as well. `--grid paper-euler` runs every cell on the paper's Euler plant.",
+    "uses sgn() as well. `--grid paper-euler` runs every cell on the paper's Euler plant; "
+    "`coulomb_deadband` (off by default, not in the paper) and grids/ctc_friction.toml show the effect.",
     "Overshoot kappa is the largest excursion beyond the new level, in the direction of the move, as a "
     "percentage of the move, over every reference change and joint whose move is at least 0.2 rad (joint "
     "1's second move, 0.08 rad, is excluded: its excursion is the coupling from joint 2's 1.76 rad swing, "

@@ -57,6 +57,17 @@ def _check_flag(value: Any, field: str) -> None:
         raise ConfigError(f"{field}: must be True or False, got {value!r}")
 
 
+def _check_deadband(value: Any) -> None:
+    ok = (
+        isinstance(value, (int, float))
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and value >= 0
+    )
+    if not ok:
+        raise ConfigError(f"coulomb_deadband: must be a finite number >= 0 [rad/s], got {value!r}")
+
+
 def triple_pole_gains(
     alpha: Sequence[float],
 ) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
@@ -80,11 +91,15 @@ class CtcPidConfig:
     """Include the Coulomb part of F(qd) (35), signed by the measured velocity."""
     anti_windup: bool = False
     """Conditional integration: freeze a joint's integral while its torque is driven into saturation."""
+    coulomb_deadband: float = 0.0
+    """Coulomb compensation acts only where |qd_j| exceeds this [rad/s]; 0 is the paper's sgn(qd)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "alpha", pair(self.alpha, "alpha"))
         _check_flag(self.coulomb_compensation, "coulomb_compensation")
         _check_flag(self.anti_windup, "anti_windup")
+        _check_deadband(self.coulomb_deadband)
+        object.__setattr__(self, "coulomb_deadband", float(self.coulomb_deadband))
 
     @property
     def gains(self) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
@@ -108,6 +123,8 @@ class CtcPid2dofConfig:
     """Include the Coulomb part of F(qd) (35), signed by the measured velocity."""
     anti_windup: bool = False
     """Conditional integration: freeze a joint's integral while its torque is driven into saturation."""
+    coulomb_deadband: float = 0.0
+    """Coulomb compensation acts only where |qd_j| exceeds this [rad/s]; 0 is the paper's sgn(qd)."""
     t_f: float = 0.15
     """Time constant T_F of the prefilter 1/(T_F s + 1) on each joint's reference, T_F > 0 [s]."""
     feedforward: bool = True
@@ -118,6 +135,8 @@ class CtcPid2dofConfig:
         object.__setattr__(self, "alpha", pair(self.alpha, "alpha"))
         _check_flag(self.coulomb_compensation, "coulomb_compensation")
         _check_flag(self.anti_windup, "anti_windup")
+        _check_deadband(self.coulomb_deadband)
+        object.__setattr__(self, "coulomb_deadband", float(self.coulomb_deadband))
         _check_flag(self.feedforward, "feedforward")
         t_f = self.t_f
         if isinstance(t_f, bool) or not isinstance(t_f, (int, float)) or not (math.isfinite(t_f) and t_f > 0):
@@ -239,6 +258,7 @@ class _CtcPidLaw:
             self.Tc,
         )
         self._anti_windup = config.anti_windup
+        self._deadband = config.coulomb_deadband
         self._i1 = 0.0
         self._i2 = 0.0
 
@@ -276,13 +296,14 @@ class _CtcPidLaw:
         # n = C(q, qd) qd + F(qd) + g(q), with C21 = +p3 sin(q2) qd1.
         n1 = -h * (2.0 * w1 + w2) * w2 + fv1 * w1 + p4 * _sin(q1) + p5 * s12
         n2 = h * w1 * w1 + fv2 * w2 + p5 * s12
-        if w1 > 0.0:
+        db = self._deadband
+        if w1 > db:
             n1 += fc1p
-        elif w1 < 0.0:
+        elif w1 < -db:
             n1 -= fc1n
-        if w2 > 0.0:
+        if w2 > db:
             n2 += fc2
-        elif w2 < 0.0:
+        elif w2 < -db:
             n2 -= fc2
         e1 = r1 - q1
         e2 = r2 - q2

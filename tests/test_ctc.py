@@ -384,3 +384,23 @@ def test_bad_flags_and_period_are_rejected():
             CtcPid2dof(Tc=Tc)
     with pytest.raises(ConfigError, match=r"^config: "):
         CtcPid(CtcPid2dofConfig())
+
+
+def test_coulomb_deadband_switches_compensation_off_near_rest():
+    """With coulomb_deadband the Coulomb term is dropped where |qd| is below it, and kept above."""
+    from controllers.base import Reference
+    from controllers.ctc import CtcPid, CtcPidConfig
+
+    ref = Reference(np.zeros((1, 2)), np.zeros((1, 2)), np.zeros((1, 2)))
+    plain, banded = CtcPid(CtcPidConfig()), CtcPid(CtcPidConfig(coulomb_deadband=1e-3))
+    for c in (plain, banded):
+        c.reset(np.zeros(4))
+    slow = np.array([0.0, 0.0, 1e-6, -1e-6])
+    du = plain.step(slow, ref).u - banded.step(slow, ref).u
+    np.testing.assert_allclose(du, [7.17, -1.734], atol=1e-3)
+    for c in (plain, banded):
+        c.reset(np.zeros(4))
+    fast = np.array([0.0, 0.0, 0.1, -0.1])
+    np.testing.assert_array_equal(plain.step(fast, ref).u, banded.step(fast, ref).u)
+    with pytest.raises(ConfigError, match="coulomb_deadband"):
+        CtcPidConfig(coulomb_deadband=-1.0)
