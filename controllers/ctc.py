@@ -114,17 +114,15 @@ class CtcPidConfig:
 
 
 @dataclass(frozen=True)
-class CtcPid2dofConfig:
-    """Settings of CTC-PID2dof: CTC-PID (40) behind a first-order setpoint prefilter (Table 4)."""
+class CtcPid2dofConfig(CtcPidConfig):
+    """Settings of CTC-PID2dof: CTC-PID (40) behind a first-order setpoint prefilter (Table 4).
+
+    The CTC-PID fields are inherited; only the tuning default differs (alpha = 16, 16, from the
+    settling time t_s = 0.5 s).
+    """
 
     alpha: tuple[float, float] = (16.0, 16.0)
     """Triple closed-loop pole magnitude per joint, alpha_j > 0 [1/s]; a scalar sets both."""
-    coulomb_compensation: bool = True
-    """Include the Coulomb part of F(qd) (35), signed by the measured velocity."""
-    anti_windup: bool = False
-    """Conditional integration: freeze a joint's integral while its torque is driven into saturation."""
-    coulomb_deadband: float = 0.0
-    """Coulomb compensation acts only where |qd_j| exceeds this [rad/s]; 0 is the paper's sgn(qd)."""
     t_f: float = 0.15
     """Time constant T_F of the prefilter 1/(T_F s + 1) on each joint's reference, T_F > 0 [s]."""
     feedforward: bool = True
@@ -132,27 +130,12 @@ class CtcPid2dofConfig:
     False feeds the filtered position only (zero velocity and acceleration references)."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "alpha", pair(self.alpha, "alpha"))
-        _check_flag(self.coulomb_compensation, "coulomb_compensation")
-        _check_flag(self.anti_windup, "anti_windup")
-        _check_deadband(self.coulomb_deadband)
-        object.__setattr__(self, "coulomb_deadband", float(self.coulomb_deadband))
+        super().__post_init__()
         _check_flag(self.feedforward, "feedforward")
         t_f = self.t_f
         if isinstance(t_f, bool) or not isinstance(t_f, (int, float)) or not (math.isfinite(t_f) and t_f > 0):
             raise ConfigError(f"t_f: must be a finite number > 0 [s], got {t_f!r}")
         object.__setattr__(self, "t_f", float(t_f))
-
-    @property
-    def gains(self) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
-        """``(kp, kd, ki)`` per joint from :func:`triple_pole_gains` [1/s^2], [1/s], [1/s^3]."""
-        return triple_pole_gains(self.alpha)
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> CtcPid2dofConfig:
-        """A config from a mapping; unknown keys raise ConfigError listing the valid ones."""
-        check_config_keys(cls, dict(d))
-        return cls(**d)
 
 
 class SetpointPrefilter:
@@ -382,7 +365,7 @@ class CtcPid(_CtcPidLaw):
     def __init__(
         self, config: CtcPidConfig = CtcPidConfig(), Tc: float = 0.005, params: LumpedParams = NOMINAL
     ) -> None:
-        if not isinstance(config, CtcPidConfig):
+        if type(config) is not CtcPidConfig:
             raise ConfigError(f"config: must be a CtcPidConfig, got {type(config).__name__}")
         super().__init__(config, Tc, params)
 

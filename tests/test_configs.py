@@ -19,16 +19,19 @@ CONFIGS = (MpcConfig, CtcPidConfig, CtcPid2dofConfig, Scenario, LumpedParams, Di
 
 
 def _documented_fields(cls) -> set[str]:
-    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
-    body = tree.body[0].body
+    """Fields followed by a string literal in the class body of cls or of a dataclass it extends."""
     names = set()
-    for node, nxt in zip(body, body[1:], strict=False):
-        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
-            if (
+    for klass in cls.__mro__:
+        if not dataclasses.is_dataclass(klass):
+            continue
+        body = ast.parse(textwrap.dedent(inspect.getsource(klass))).body[0].body
+        for node, nxt in zip(body, body[1:], strict=False):
+            doc = (
                 isinstance(nxt, ast.Expr)
                 and isinstance(nxt.value, ast.Constant)
                 and isinstance(nxt.value.value, str)
-            ):
+            )
+            if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and doc:
                 names.add(node.target.id)
     return names
 
