@@ -11,7 +11,7 @@ from typing import Any
 from bench.paper import PAPER_PLANTS, paper_grid
 from bench.runner import RunSpec
 from bench.scenarios import Scenario, parse_delay, parse_levels
-from controllers.registry import ALGORITHMS, MPC_ALGORITHMS, option_names
+from controllers.registry import MPC_ALGORITHMS, algorithms, option_names
 from models.errors import ConfigError
 
 SCENARIO_KEYS: dict[str, tuple[type, ...]] = {
@@ -68,9 +68,9 @@ def spec_from_values(values: dict[str, Any], where: str = "run") -> RunSpec:
     values = dict(values)
     algo = values.pop("algo", None)
     if algo is None:
-        raise ConfigError(f"{where}: algo is missing; valid: {', '.join(ALGORITHMS)}")
-    if algo not in ALGORITHMS:
-        raise ConfigError(f"{where}: algo: unknown algorithm {algo!r}; valid: {', '.join(ALGORITHMS)}")
+        raise ConfigError(f"{where}: algo is missing; valid: {', '.join(algorithms())}")
+    if algo not in algorithms():
+        raise ConfigError(f"{where}: algo: unknown algorithm {algo!r}; valid: {', '.join(algorithms())}")
     scen: dict[str, Any] = {}
     for key, types in SCENARIO_KEYS.items():
         if key in values:

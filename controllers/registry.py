@@ -10,10 +10,33 @@ from models.errors import ConfigError
 from models.params import NOMINAL, LumpedParams
 
 ALGORITHMS = ("mpc-no", "mpc-npln", "mpc-npla", "ctc-pid", "ctc-pid2dof")
+"""The paper's algorithms."""
 MPC_ALGORITHMS = ("mpc-no", "mpc-npln", "mpc-npla")
+_USER: dict[str, tuple[type, type]] = {}
+
+
+def register(name: str, controller_cls: type, config_cls: type) -> None:
+    """Add a controller of your own under ``name``, to run it in any scenario or sweep.
+
+    ``controller_cls(config, Tc, params)`` must follow :class:`controllers.base.Controller`
+    (``horizon``, ``reset``, ``step``) and ``config_cls`` must be a dataclass of its options.
+    Register at import time of your module so that sweep worker processes see it too.
+    """
+    if name in ALGORITHMS:
+        raise ConfigError(f"algo: {name!r} is one of the paper's algorithms; choose another name")
+    if not dataclasses.is_dataclass(config_cls):
+        raise ConfigError(f"config_cls: must be a dataclass of the controller's options, got {config_cls!r}")
+    _USER[name] = (controller_cls, config_cls)
+
+
+def algorithms() -> tuple[str, ...]:
+    """The paper's algorithms followed by the registered ones."""
+    return ALGORITHMS + tuple(_USER)
 
 
 def _classes(algo: str) -> tuple[type, type]:
+    if algo in _USER:
+        return _USER[algo]
     if algo in MPC_ALGORITHMS:
         from controllers import mpc
 
@@ -27,7 +50,7 @@ def _classes(algo: str) -> tuple[type, type]:
         from controllers import ctc
 
         return ctc.CtcPid2dof, ctc.CtcPid2dofConfig
-    raise ConfigError(f"algo: unknown algorithm {algo!r}; valid: {', '.join(ALGORITHMS)}")
+    raise ConfigError(f"algo: unknown algorithm {algo!r}; valid: {', '.join(algorithms())}")
 
 
 def config_class(algo: str) -> type:

@@ -95,3 +95,38 @@ def test_run_id_depends_on_resolved_config_only():
     sc = Scenario()
     assert RunSpec.make("mpc-npln", sc, Nu=2).run_id() == RunSpec.make("mpc-npln", sc, Nu=2, N=18).run_id()
     assert RunSpec.make("mpc-npln", sc, Nu=2).run_id() != RunSpec.make("mpc-npln", sc, Nu=3).run_id()
+
+
+def test_a_registered_controller_runs_like_the_papers(monkeypatch):
+    """A user's controller registered by name runs through the same loop and metrics."""
+    import dataclasses
+
+    from controllers import registry
+
+    @dataclasses.dataclass(frozen=True)
+    class PdConfig:
+        kp: float = 400.0
+        """Proportional gain [N m/rad]."""
+
+    class Pd:
+        name = "my-pd"
+        horizon = 0
+
+        def __init__(self, config, Tc, params):
+            self.kp = config.kp
+
+        def reset(self, x0, u_prev=None):
+            pass
+
+        def step(self, x, ref):
+            u = self.kp * (ref.q[0] - x[:2]) - 40.0 * x[2:] * np.array([1.0, 0.1])
+            return StepResult(np.clip(u, -np.array([200.0, 15.0]), [200.0, 15.0]), Diagnostics())
+
+    monkeypatch.setattr(registry, "_USER", {})
+    registry.register("my-pd", Pd, PdConfig)
+    assert "my-pd" in registry.algorithms()
+    res = run(RunSpec.make("my-pd", Scenario(**SHORT), kp=300.0))
+    assert res.status == "ok" and np.isfinite(res.metrics["ise"])
+    assert res.spec.resolved()["controller"] == {"kp": 300.0}
+    with pytest.raises(runner.ConfigError, match="paper's algorithms"):
+        registry.register("ctc-pid", Pd, PdConfig)
