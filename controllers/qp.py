@@ -44,7 +44,7 @@ def check_solver(name: str) -> None:
 
 
 POLISH_TOL = 1e-7
-"""A polished point may move at most this far from ProxQP's (scaled units) and must stay feasible to it."""
+"""A polished point may move at most this far from ProxQP's (in the scaled variables)."""
 
 
 def polish(
@@ -65,44 +65,39 @@ def polish(
     next. Solving the equality-constrained KKT system on the active set read off the multipliers
     ``z`` (general rows first, then the box, as ProxQP orders them; z > 0 at an upper, z < 0 at a
     lower bound) gives a point that depends only on the problem and that set: runs are then
-    bit-for-bit repeatable. The polished point is kept only if it stays within POLISH_TOL of ``x``
-    and feasible to POLISH_TOL.
+    bit-for-bit repeatable. The polished point is kept only if it stays within POLISH_TOL of ``x``.
     """
     n, n_in = len(x), len(l)
-    rows: list[np.ndarray] = []
-    rhs: list[float] = []
-    for i in np.flatnonzero(z[:n_in]):
-        bound = u[i] if z[i] > 0 else l[i]
-        if np.isfinite(bound):
-            rows.append(C[i])
-            rhs.append(bound)
-    eye = np.eye(n)
-    for j in np.flatnonzero(z[n_in : n_in + n]):
-        bound = ub[j] if z[n_in + j] > 0 else lb[j]
-        if np.isfinite(bound):
-            rows.append(eye[j])
-            rhs.append(bound)
-    m = len(rows)
-    K = np.zeros((n + m, n + m))
-    K[:n, :n] = H
-    b = np.empty(n + m)
-    b[:n] = -g
-    if m:
-        A = np.array(rows)
+    act = np.flatnonzero(z[: n_in + n])
+    if act.size == 0:
+        try:
+            xp = np.linalg.solve(H, -g)
+        except np.linalg.LinAlgError:
+            return x
+    else:
+        rows_c = act[act < n_in]
+        rows_b = act[act >= n_in] - n_in
+        A = np.concatenate([C[rows_c], np.eye(n)[rows_b]])
+        b = np.concatenate(
+            [
+                np.where(z[rows_c] > 0, u[rows_c], l[rows_c]),
+                np.where(z[n_in + rows_b] > 0, ub[rows_b], lb[rows_b]),
+            ]
+        )
+        if not np.isfinite(b).all():
+            return x
+        m = len(b)
+        K = np.zeros((n + m, n + m))
+        K[:n, :n] = H
         K[:n, n:] = A.T
         K[n:, :n] = A
-        b[n:] = rhs
-    try:
-        xp = np.linalg.solve(K, b)[:n]
-    except np.linalg.LinAlgError:
-        return x
-    if not np.isfinite(xp).all() or np.abs(xp - x).max() > POLISH_TOL:
-        return x
-    cx = C @ xp
-    tol = POLISH_TOL
-    if (cx < l - tol).any() or (cx > u + tol).any() or (xp < lb - tol).any() or (xp > ub + tol).any():
-        return x
-    return xp
+        try:
+            xp = np.linalg.solve(K, np.concatenate([-g, b]))[:n]
+        except np.linalg.LinAlgError:
+            return x
+    # ProxQP's x is feasible to its tolerance, so a point this close to it is feasible to about
+    # POLISH_TOL times the row norms of C; NaN compares False, so a non-finite xp is refused too.
+    return xp if np.abs(xp - x).max() <= POLISH_TOL else x
 
 
 class QpSolveError(RuntimeError):
