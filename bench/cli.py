@@ -108,7 +108,8 @@ def spec_from_args(a: argparse.Namespace):
     if a.t_end is not None:
         kwargs["t_end"] = a.t_end
     scen = Scenario(**kwargs)
-    opts: dict[str, Any] = {"N": a.N, "Nu": a.Nu, "nrlin": a.nrlin, "solver": a.solver, "t_f": a.tf}
+    given = {"N": a.N, "Nu": a.Nu, "nrlin": a.nrlin, "solver": a.solver, "t_f": a.tf}
+    opts: dict[str, Any] = {k: v for k, v in given.items() if v is not None}
     if a.tref is not None:
         if a.tref.strip().lower() == "none":
             opts["t_ref"] = None
@@ -134,10 +135,7 @@ def spec_from_args(a: argparse.Namespace):
         opts["delay_aware"] = False
     if a.anti_windup:
         opts["anti_windup"] = True
-    explicit_none_tref = "t_ref" in opts and opts["t_ref"] is None
     spec = RunSpec.make(a.algo, scen, **opts)
-    if explicit_none_tref:  # keep an explicit 'none' (RunSpec.make drops None values)
-        spec = RunSpec(spec.algo, spec.scenario, tuple(sorted(spec.options + (("t_ref", None),))))
     spec.resolved()
     return spec
 

@@ -45,7 +45,7 @@ def paper_tables() -> dict:
 
 
 def _mpc(algo: str, scen: _Scenario, Nu: int, N: int | None = None) -> RunSpec:
-    return RunSpec.make(algo, scen, Nu=Nu, N=N)
+    return RunSpec.make(algo, scen, Nu=Nu) if N is None else RunSpec.make(algo, scen, Nu=Nu, N=N)
 
 
 SIDE_BY_SIDE = {

@@ -34,8 +34,8 @@ class RunSpec:
 
     @staticmethod
     def make(algo: str, scenario: Scenario, **options: Any) -> RunSpec:
-        """A spec from keyword options (None values are dropped)."""
-        opts = tuple(sorted((k, v) for k, v in options.items() if v is not None))
+        """A spec from keyword options (an option left out takes its default)."""
+        opts = tuple(sorted(options.items()))
         return RunSpec(algo, scenario, opts)
 
     def controller_options(self) -> dict[str, Any]:
