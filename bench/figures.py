@@ -2,7 +2,9 @@
 
 Each figure runs the algorithm and scenario of its caption (§3.2-3.4) and draws three panels
 over time: q1, q2 and their references [rad] (top), u1 with +-200 N m and u2 with +-15 N m
-(below; the computed torque u(k), held over the sampling interval). The title is the caption
+(below; the computed torque u(k), held over the sampling interval). :func:`plot_figure` draws a
+run of any arm the same way: all n joints on top, then one torque panel per joint with the
+robot's limits. The title is the caption
 and our ISE, with the paper's tabulated ISE when the same run is a cell of Tables 1-5.
 matplotlib (the ``figures`` extra) is imported only when drawing, with the Agg backend.
 """
@@ -21,14 +23,14 @@ import numpy as np
 from bench.runner import RunSpec
 from bench.scenarios import Scenario
 from models.errors import EddmError
-from models.params import NOMINAL
 
 if TYPE_CHECKING:
     from bench.runner import RunResult
 
-JOINT_COLORS = ("#4073bf", "#d99933")
-"""Joint 1 blue, joint 2 orange (the link colours of models/eddm.xml and of the Rerun logs)."""
-REF_COLORS = ("#173566", "#7a4a0c")
+JOINT_COLORS = ("#4073bf", "#d99933", "#4ca050", "#17a5be", "#8c564b", "#da70b4", "#a0a028", "#5f5f96")
+"""Joint colours, cycled for more joints: joint 1 blue, joint 2 orange (the link colours of
+models/eddm.xml), the rest as in the Rerun logs (bench.rerun_log.JOINT_COLORS)."""
+REF_COLORS = ("#173566", "#7a4a0c", "#1f5a22", "#0a5866", "#4a2c26", "#7a2f60", "#55550f", "#2c2c55")
 """References: the joint colours, darker, drawn dashed on top of the measured positions."""
 LIMIT_COLOR = "#c83c3c"
 
@@ -150,19 +152,25 @@ def plot_figure(
     plt = _pyplot()
     sc = result.spec.scenario
     t, q, q_ref = result.t, result.q, result.q_ref
+    n = result.n_joints
+    u_limits = sc.robot_obj.u_max
     n_u = len(result.u)
     t_u = t[:n_u]
-    fig, axes = plt.subplots(3, 1, figsize=(9.0, 8.0), sharex=True, gridspec_kw={"height_ratios": [2, 1, 1]})
+    fig, axes = plt.subplots(
+        n + 1, 1, figsize=(9.0, 4.0 + 2.0 * n), sharex=True, gridspec_kw={"height_ratios": [2] + [1] * n}
+    )
     ax = axes[0]
-    for i in range(2):
-        ax.plot(t, q[:, i], color=JOINT_COLORS[i], lw=2.2, label=f"q{i + 1}")
-        ax.plot(t, q_ref[:, i], color=REF_COLORS[i], lw=0.9, ls="--", label=f"q{i + 1} reference")
+    for i in range(n):
+        color, ref = JOINT_COLORS[i % len(JOINT_COLORS)], REF_COLORS[i % len(REF_COLORS)]
+        ax.plot(t, q[:, i], color=color, lw=2.2, label=f"q{i + 1}")
+        ax.plot(t, q_ref[:, i], color=ref, lw=0.9, ls="--", label=f"q{i + 1} reference")
     ax.set_ylabel("joint position [rad]")
-    ax.legend(loc="lower right", ncol=2, fontsize=8)
-    for i in range(2):
+    ax.legend(loc="lower right", ncol=2 if n <= 2 else 4, fontsize=8)
+    for i in range(n):
         ax = axes[i + 1]
-        u_max = NOMINAL.u_max[i]
-        ax.step(t_u, result.u[:, i], where="post", color=JOINT_COLORS[i], lw=1.2, label=f"u{i + 1}")
+        u_max = float(u_limits[i])
+        color = JOINT_COLORS[i % len(JOINT_COLORS)]
+        ax.step(t_u, result.u[:, i], where="post", color=color, lw=1.2, label=f"u{i + 1}")
         for sign in (1, -1):
             ax.axhline(sign * u_max, color=LIMIT_COLOR, lw=0.9, ls=":")
         ax.text(t[-1], u_max, f"±{u_max:g} N m", color=LIMIT_COLOR, fontsize=7, ha="right", va="bottom")
@@ -170,7 +178,7 @@ def plot_figure(
         ax.set_ylim(-1.15 * max(span, u_max), 1.15 * max(span, u_max))
         ax.set_ylabel(f"u{i + 1} [N m]")
         ax.legend(loc="lower right", fontsize=8)
-    if sc.dist == "Cf+Zu":
+    if "Zu" in sc.dist.split("+"):
         for ax in axes:
             ax.axvline(sc.zu_time, color="0.6", lw=0.8, ls="-.")
         axes[0].text(sc.zu_time, axes[0].get_ylim()[1], " Zu", color="0.4", fontsize=8, va="top")

@@ -9,12 +9,18 @@ from pathlib import Path
 from typing import Any
 
 from bench.paper import PAPER_PLANTS, paper_grid
-from bench.runner import RunSpec
+from bench.runner import RunSpec, validate
 from bench.scenarios import Scenario, parse_delay, parse_levels
-from controllers.registry import MPC_ALGORITHMS, algorithms, option_names
+from controllers.registry import algorithms, entry, make_config
 from models.errors import ConfigError
+from models.robots import load_robot
+from models.validation import check_per_joint_fields
+
+MAX_RUNS = 20_000
+"""Largest grid a TOML file may describe (``sweep --max-runs`` raises it for one sweep)."""
 
 SCENARIO_KEYS: dict[str, tuple[type, ...]] = {
+    "robot": (str,),
     "ref": (str,),
     "dist": (str,),
     "tc": (float, int),
@@ -26,10 +32,10 @@ SCENARIO_KEYS: dict[str, tuple[type, ...]] = {
     "t_end": (float, int),
     "zu_torque": (float, int),
     "zu_time": (float, int),
+    "zu_joint": (int,),
     "payload_distance": (float, int),
 }
-"""Scenario keys a grid may set, with their TOML types."""
-EXTRA_CONTROLLER_KEYS = {"delay_aware": (bool,)}
+"""Scenario keys a grid may set, with their TOML types (zu_joint counts from 1, as on the CLI)."""
 TOP_KEYS = {"name", "base", "sweep", "runs"}
 
 GRID_TEMPLATE = """\
@@ -77,28 +83,52 @@ def spec_from_values(values: dict[str, Any], where: str = "run") -> RunSpec:
             value = values.pop(key)
             _check_type(where, key, value, types)
             scen[key] = value
-    ctl_names = set(option_names(algo)) | (set(EXTRA_CONTROLLER_KEYS) if algo in MPC_ALGORITHMS else set())
+    ent = entry(algo)
+    ctl_names = set(ent.option_names())
     unknown = sorted(set(values) - ctl_names)
     if unknown:
         valid = sorted(set(SCENARIO_KEYS) | ctl_names | {"algo"})
         raise ConfigError(f"{where}: {unknown[0]}: unknown key for {algo}; valid: {', '.join(valid)}")
-    options = {k: (tuple(v) if isinstance(v, list) else v) for k, v in values.items()}
-    Tc = float(scen.pop("tc", 0.005))
-    if not math.isfinite(Tc):
+    for key, types in ent.extra_options.items():
+        if key in values:
+            _check_type(where, key, values[key], types)
+    options = {k: _tuples(v) for k, v in values.items()}
+    Tc = scen.pop("tc", 0.005)
+    if isinstance(Tc, bool) or not math.isfinite(_float(Tc)):
         raise ConfigError(f"{where}: tc must be a finite number [s]")
-    kwargs: dict[str, Any] = {"Tc": Tc, "delay": parse_delay(scen.pop("delay", 0), Tc)}
-    if "levels" in scen:
-        lv = scen.pop("levels")
-        kwargs["levels"] = parse_levels(lv) if isinstance(lv, str) else _levels_from_list(lv, where)
-    if "t_changes" in scen:
-        kwargs["t_changes"] = tuple(float(v) for v in scen.pop("t_changes"))
-    for key in ("t_move", "t_end", "zu_torque", "zu_time", "payload_distance"):
-        if key in scen:
-            kwargs[key] = float(scen.pop(key))
+    Tc = _float(Tc)
+    try:
+        robot = load_robot(scen.pop("robot", "eddm"))
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    kwargs: dict[str, Any] = {"robot": robot.key, "Tc": Tc}
+    try:
+        kwargs["delay"] = parse_delay(scen.pop("delay", 0), Tc)
+        if "levels" in scen:
+            lv = scen.pop("levels")
+            kwargs["levels"] = parse_levels(lv, robot.n) if isinstance(lv, str) else _levels_from_list(lv)
+        if "t_changes" in scen:
+            kwargs["t_changes"] = _times(scen.pop("t_changes"))
+        if "zu_joint" in scen:
+            j = scen.pop("zu_joint")
+            if not 1 <= j <= robot.n:
+                raise ConfigError(f"zu_joint: must be a joint number in [1, {robot.n}] for {robot.key}, got {j}")
+            kwargs["zu_joint"] = j - 1
+        for key in ("t_move", "t_end", "zu_torque", "zu_time", "payload_distance"):
+            if key in scen:
+                kwargs[key] = _float(scen.pop(key))  # the Scenario checks the range
+        if "dist" not in scen and not robot.is_eddm:
+            scen["dist"] = "nominal"
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    except OverflowError:
+        raise ConfigError(f"{where}: a number is out of range") from None
     kwargs.update(scen)
     try:
         spec = RunSpec.make(algo, Scenario(**kwargs), **options)
         spec.resolved()
+        validate(spec)  # Tc a whole multiple of Tp, as `bench run` checks
+        check_per_joint_fields(make_config(algo, spec.controller_options()), robot.n, robot.key)
     except TypeError as exc:
         raise ConfigError(f"{where}: {exc}") from None
     except ConfigError as exc:
@@ -106,18 +136,50 @@ def spec_from_values(values: dict[str, Any], where: str = "run") -> RunSpec:
     return spec
 
 
-def _levels_from_list(value: list, where: str) -> tuple[tuple[float, float], ...]:
+def _float(v: float | int) -> float:
+    """``float(v)``, or inf for an integer beyond the float range (TOML integers are unbounded)."""
     try:
-        levels = tuple((float(a), float(b)) for a, b in value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{where}: levels must be a list of [q1, q2] pairs [rad], got {value!r}") from None
+        return float(v)
+    except OverflowError:
+        return math.inf
+
+
+def _tuples(v: Any) -> Any:
+    return tuple(_tuples(a) for a in v) if isinstance(v, list) else v
+
+
+def _times(value: list) -> tuple[float, ...]:
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise ConfigError(f"t_changes: must be a list of numbers [s], got {value!r}")
+    return tuple(_float(v) for v in value)
+
+
+def _levels_from_list(value: list) -> tuple[tuple[float, ...], ...]:
+    ok = all(
+        isinstance(lv, list) and lv and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in lv)
+        for lv in value
+    )
+    if not ok:
+        raise ConfigError(f"levels: must be a list of levels, each a list of numbers [rad], got {value!r}")
+    levels = tuple(tuple(_float(v) for v in lv) for lv in value)
     if len(levels) < 2:
-        raise ConfigError(f"{where}: levels must hold at least two [q1, q2] pairs, got {value!r}")
+        raise ConfigError(f"levels: must hold at least two levels, got {value!r}")
     return levels
 
 
-def load_grid(path: str | Path) -> tuple[str, list[RunSpec]]:
-    """Read a TOML grid file: returns (name, specs). Unknown keys and bad types are errors."""
+def count_runs(sweep: dict[str, list], runs: list) -> int:
+    """Number of runs a grid describes: the product of the [sweep] list lengths (if any) plus the [[runs]]."""
+    product = math.prod(len(v) for v in sweep.values()) if (sweep or not runs) else 0
+    return product + len(runs)
+
+
+def load_grid(path: str | Path, max_runs: int | None = None) -> tuple[str, list[RunSpec]]:
+    """Read a TOML grid file: returns (name, specs). Unknown keys and bad types are errors.
+
+    A grid of more than ``max_runs`` runs (default :data:`MAX_RUNS`) is refused before any spec
+    is built, with the count in the message.
+    """
+    limit = MAX_RUNS if max_runs is None else max_runs
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())
@@ -143,6 +205,13 @@ def load_grid(path: str | Path) -> tuple[str, list[RunSpec]]:
     for key, values in sweep.items():
         if not isinstance(values, list) or not values:
             raise ConfigError(f"grid: sweep.{key} must be a non-empty list, got {values!r}")
+    total = count_runs(sweep, runs)
+    if total > limit:
+        sizes = " x ".join(f"{len(v)} {k}" for k, v in sweep.items()) or "no [sweep]"
+        raise ConfigError(
+            f"grid: {path} describes {total:,} runs ({sizes}, plus {len(runs)} [[runs]]), more than the "
+            f"limit of {limit:,}; split the grid or raise the limit with --max-runs {total}"
+        )
     specs: list[RunSpec] = []
     if sweep or not runs:
         keys = list(sweep)
@@ -162,8 +231,11 @@ def load_grid(path: str | Path) -> tuple[str, list[RunSpec]]:
     return name, specs
 
 
-def resolve_grid(grid: str) -> tuple[str, list[RunSpec]]:
-    """'paper' (MuJoCo plant) or 'paper-euler' (the paper's Euler plant): the paper grid; else a TOML file."""
+def resolve_grid(grid: str, max_runs: int | None = None) -> tuple[str, list[RunSpec]]:
+    """'paper' (MuJoCo plant) or 'paper-euler' (the paper's Euler plant): the paper grid; else a TOML file.
+
+    ``max_runs``: the grid-size limit of :func:`load_grid` (default :data:`MAX_RUNS`).
+    """
     if grid in PAPER_PLANTS:
         return grid, paper_grid(PAPER_PLANTS[grid])
-    return load_grid(grid)
+    return load_grid(grid, max_runs)

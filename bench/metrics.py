@@ -9,9 +9,9 @@ OVERSHOOT_MIN_MOVE = 0.2
 
 
 def ise(q: np.ndarray, q_ref: np.ndarray, Tc: float) -> tuple[float, np.ndarray]:
-    """ISE (37): ``sum_{k=1}^{Nsym} (e1(k)^2 + e2(k)^2) Tc`` and its per-joint parts.
+    """ISE (37): ``sum_{k=1}^{Nsym} sum_j e_j(k)^2 Tc`` and its per-joint parts.
 
-    ``q`` and ``q_ref`` are (Nsym + 1, 2) at samples k = 0..Nsym; sample 0 is excluded.
+    ``q`` and ``q_ref`` are (Nsym + 1, n) at samples k = 0..Nsym; sample 0 is excluded.
     """
     e = q_ref[1:] - q[1:]
     per_joint = (e * e).sum(axis=0) * Tc
@@ -21,7 +21,7 @@ def ise(q: np.ndarray, q_ref: np.ndarray, Tc: float) -> tuple[float, np.ndarray]
 def overshoot(
     t: np.ndarray,
     q: np.ndarray,
-    levels: tuple[tuple[float, float], ...],
+    levels: tuple[tuple[float, ...], ...],
     t_changes: tuple[float, ...],
     min_step: float = OVERSHOOT_MIN_MOVE,
 ) -> list[dict]:
@@ -36,7 +36,7 @@ def overshoot(
     bounds = list(t_changes) + [np.inf]
     for i, t0 in enumerate(t_changes):
         mask = (t >= t0) & (t < bounds[i + 1])
-        for j in range(2):
+        for j in range(q.shape[1]):
             a, b = levels[i][j], levels[i + 1][j]
             step = b - a
             if abs(step) < min_step or not mask.any():
@@ -47,7 +47,7 @@ def overshoot(
     return rows
 
 
-def saturation_fraction(u: np.ndarray, u_max: tuple[float, float], tol: float = 1e-9) -> float:
+def saturation_fraction(u: np.ndarray, u_max, tol: float = 1e-9) -> float:  # noqa: ANN001 - (n,) [N m]
     """Fraction of samples in which at least one torque is at its limit."""
     if len(u) == 0:
         return 0.0
@@ -56,9 +56,9 @@ def saturation_fraction(u: np.ndarray, u_max: tuple[float, float], tol: float = 
 
 
 def total_variation(u: np.ndarray) -> np.ndarray:
-    """Control total variation ``sum_k |u(k) - u(k-1)|`` per joint [N m], (2,), with u(-1) = 0."""
+    """Control total variation ``sum_k |u(k) - u(k-1)|`` per joint [N m], (n,), with u(-1) = 0."""
     if len(u) == 0:
-        return np.zeros(2)
+        return np.zeros(u.shape[1] if u.ndim == 2 else 0)
     return np.abs(np.diff(np.vstack([np.zeros((1, u.shape[1])), u]), axis=0)).sum(axis=0)
 
 

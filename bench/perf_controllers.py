@@ -1,12 +1,26 @@
-"""Per-step cost of every controller on a realistic closed loop (paper settings n=2, N=18, Nu=2, Tc=5 ms).
+"""Per-step cost of every controller through the real runner (the loop, plant and metrics of `run`).
 
-The plant is the analytic model with Coulomb friction (the paper's Cf) integrated by Euler at
-Tp = 0.1 ms, plus the Zu torque (+4 N m on joint 2) from half time; the reference is a train of
-0.5 s cubic moves alternating between (0, 0) and (1.13, 1.10) rad, one per second, starting at
-0.15 s. ``seed`` drives a small measurement noise (1e-5 rad, 1e-4 rad/s) so that consecutive
-problems differ as they would on hardware. Each step is timed with ``perf_counter_ns``; the
-controller's own phase split (free trajectory, linearisation, optimisation) comes from its
-diagnostics. Compare figures by medians: the machine is shared and noisy.
+Three benchmarks, each through :func:`bench.runner.run`, compared side by side in one process:
+
+- :func:`run_all` (``bench perf``): the paper's controllers at the paper's setting (EDDM, N = 18,
+  Nu = 2, Tc = 5 ms, MuJoCo plant, Cf + Zu, a train of 0.5 s cubic moves), on both kernels where
+  it matters ('python', the readable reference path, and 'compiled'), and the 7-DOF Menagerie
+  Panda at Tc = 1 ms when the ``arms`` extra is installed. Each case runs once to warm up, then
+  ``repeats`` timed runs; the row is the run with the lowest median (noise only ever adds time).
+- :func:`peers_table` (``bench perf --peers``): our five controllers, their fastest variants and
+  the peers of :mod:`controllers.peers` (CasADi + IPOPT, CasADi SQP and RTI, do-mpc), interleaved
+  over ``repeats`` rounds on cubic and step references; each row pools the rounds' steps.
+- :func:`targets` (``bench perf --peers``): the speed targets of the project, as ratios of rows
+  measured in that same run.
+
+Every row carries the Fig. 2 critical paths (:func:`critical_path`): from the measured phase
+times of each step (free trajectory, linearisation, optimisation), the serial path, the two
+processors of Fig. 2a (``max(free, lin) + opt``) and the supervisory structure of Fig. 2b
+(the basic processor's ``free + opt``, the linearisation every N_rlin samples on the other one,
+or amortised over them on one processor), each with median and p99, beside the measured total.
+
+The kernels' first-call compile (or disk-cache load) time is measured once, before any timed
+run, and reported apart (:func:`compile_seconds`).
 """
 
 from __future__ import annotations
@@ -17,187 +31,540 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import Reference
-from controllers.ctc import CtcPid, CtcPid2dof, CtcPid2dofConfig, CtcPidConfig
-from controllers.mpc import MpcConfig, MpcNO, MpcNPLa, MpcNPLn
+from bench.runner import RunResult, RunSpec, run
+from bench.scenarios import Scenario
 from controllers.qp import installed_solvers
-from models.dynamics import EddmModel
-from models.params import NOMINAL
+from models.errors import ConfigError
 
 TC = 0.005  # [s]
-TP = 1e-4  # [s]
-LEVELS = ((0.0, 0.0), (1.13, 1.10))  # [rad]
-ZU = 4.0  # [N m] on joint 2
-WARMUP = 100  # samples run (and discarded) before timing
+PANDA = "menagerie:franka_emika_panda"
+"""The 7-DOF arm timed at Tc = 1 ms."""
+GI = "goldfarb-idnani"
 
-CASES: tuple[tuple[str, type, dict[str, Any], float], ...] = (
-    ("ctc-pid", CtcPid, {}, 15.0),
-    ("ctc-pid2dof", CtcPid2dof, {}, 15.0),
-    ("mpc-npla", MpcNPLa, {}, 100.0),
-    ("mpc-npla k1 nrlin=10", MpcNPLa, {"nrlin": 10}, 30.0),
-    ("mpc-npln proxsuite", MpcNPLn, {}, 200.0),
-    ("mpc-npln daqp", MpcNPLn, {"solver": "daqp"}, math.nan),
-    ("mpc-npln quadprog", MpcNPLn, {"solver": "quadprog"}, math.nan),
-    ("mpc-npln delay=1", MpcNPLn, {"delay": 1}, math.nan),
-    ("mpc-no", MpcNO, {}, 2000.0),
+CASES: tuple[tuple[str, str, dict[str, Any], float], ...] = (
+    ("ctc-pid", "ctc-pid", {}, 15.0),
+    ("ctc-pid python", "ctc-pid", {"kernel": "python"}, math.nan),
+    ("ctc-pid2dof", "ctc-pid2dof", {}, 15.0),
+    ("mpc-npla", "mpc-npla", {}, 100.0),
+    ("mpc-npla python", "mpc-npla", {"kernel": "python"}, math.nan),
+    ("mpc-npla k1 nrlin=10", "mpc-npla", {"nrlin": 10}, 30.0),
+    ("mpc-npla k1 nrlin=10 python", "mpc-npla", {"nrlin": 10, "kernel": "python"}, math.nan),
+    ("mpc-npln proxsuite", "mpc-npln", {}, 200.0),
+    ("mpc-npln daqp", "mpc-npln", {"solver": "daqp"}, math.nan),
+    ("mpc-npln goldfarb-idnani", "mpc-npln", {"solver": GI}, math.nan),
+    ("mpc-npln quadprog", "mpc-npln", {"solver": "quadprog"}, math.nan),
+    ("mpc-npln delay=1", "mpc-npln", {"delay": 1}, math.nan),
+    ("mpc-no", "mpc-no", {}, 2000.0),
+    ("mpc-no goldfarb-idnani", "mpc-no", {"solver": GI}, math.nan),
 )
-"""(label, class, config options, target median [us] or nan)."""
-CONFIGS = {CtcPid: CtcPidConfig, CtcPid2dof: CtcPid2dofConfig}
-"""Config class of each non-MPC controller (MPC ones take MpcConfig)."""
+"""EDDM cases: (label, algo, options, target median [us] or nan)."""
+ARM_CASES: tuple[tuple[str, str, dict[str, Any], float], ...] = (
+    ("panda 1 kHz ctc-pid", "ctc-pid", {}, math.nan),
+    ("panda 1 kHz mpc-npla", "mpc-npla", {}, math.nan),
+    ("panda 1 kHz mpc-npln", "mpc-npln", {}, 200.0),
+    ("panda 1 kHz mpc-npln goldfarb-idnani", "mpc-npln", {"solver": GI}, 200.0),
+    ("panda 1 kHz mpc-no", "mpc-no", {}, 200.0),
+    ("panda 1 kHz mpc-no goldfarb-idnani", "mpc-no", {"solver": GI}, 200.0),
+)
+"""Panda cases at Tc = 1 ms: (label, algo, options, target median [us] or nan)."""
 
 
-def cubic_train(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Position, velocity, acceleration references at times t [s]: (len(t), 2) each."""
-    a, b = np.array(LEVELS[0]), np.array(LEVELS[1])
-    period, move, t0 = 1.0, 0.5, 0.15
-    n = np.floor((t - t0) / period)
-    tau = t - t0 - n * period
-    s = np.clip(tau / move, 0.0, 1.0)[:, None]
-    forward = (n % 2 == 0)[:, None]
-    start = np.where(forward, a, b)
-    delta = np.where(forward, b - a, a - b)
-    moving = ((tau >= 0.0) & (tau < move) & (t >= t0))[:, None]
-    before = (t < t0)[:, None]
-    q = np.where(before, a, start + delta * (3 * s**2 - 2 * s**3))
-    qd = np.where(moving, delta * (6 * s - 6 * s**2) / move, 0.0)
-    qdd = np.where(moving, delta * (6 - 12 * s) / move**2, 0.0)
-    return q, qd, qdd
+# -- Fig. 2: critical paths --------------------------------------------------------------------------
+def _stats(values: np.ndarray) -> dict[str, float]:
+    if len(values) == 0:
+        return {"median": math.nan, "p99": math.nan}
+    return {"median": float(np.median(values)), "p99": float(np.percentile(values, 99))}
 
 
-def _plant_step(plant: EddmModel, x: tuple[float, ...], u: np.ndarray, tau2: float, n: int) -> tuple:
-    p = plant.params
-    q1, q2, w1, w2 = x
-    u1, u2 = float(u[0]), float(u[1]) + tau2
-    for _ in range(n):
-        f1 = p.fc1_pos if w1 > 0.0 else (-p.fc1_neg if w1 < 0.0 else 0.0)  # Coulomb (35)
-        f2 = math.copysign(p.fc2, w2) if w2 != 0.0 else 0.0
-        q1, q2, w1, w2 = plant.step(q1, q2, w1, w2, u1 - f1, u2 - f2)
-    return (q1, q2, w1, w2)
+def critical_path(result: RunResult) -> dict[str, Any]:
+    """The critical path of each step under the paper's Fig. 2 structures, from its measured phases [us].
+
+    Per step, with the phase times ``free``, ``lin`` and ``opt`` of the controller's diagnostics:
+
+    - ``serial``: ``free + lin + opt`` (one processor, as run);
+    - ``parallel`` (Fig. 2a, two processors): ``max(free, lin) + opt``;
+    - ``supervisory`` (Fig. 2b): the basic processor's ``free + opt``; the supervisory processor
+      computes M(k) and K1 every N_rlin samples (``supervisory_lin``: its work at those samples,
+      k = 0, N_rlin, 2 N_rlin..., to be done within ``supervisory_deadline_us`` = N_rlin Tc);
+    - ``supervisory_amortised``: one processor doing ``free + opt`` each sample plus the mean
+      linearisation time per sample.
+
+    Each is ``{median, p99}``; ``total`` is the measured step time (``compute_s``: phases plus the
+    bookkeeping around them). ``nrlin`` is the controller's N_rlin (1 when it has none).
+    """
+    diags = result.diagnostics
+    ph = np.array([(d.t_free_us, d.t_lin_us, d.t_opt_us) for d in diags], dtype=float).reshape(-1, 3)
+    free, lin, opt = ph[:, 0], ph[:, 1], ph[:, 2]
+    opts = result.spec.controller_options()
+    nrlin = int(opts.get("nrlin", 1) or 1) if result.spec.algo.startswith("mpc") else 1
+    total = result.compute_s[np.isfinite(result.compute_s)] * 1e6
+    refresh = lin[np.arange(len(lin)) % nrlin == 0]  # the samples that relinearise (k = 0, N_rlin, ...)
+    mean_lin = float(lin.mean()) if len(lin) else 0.0
+    return {
+        "serial": _stats(free + lin + opt),
+        "parallel": _stats(np.maximum(free, lin) + opt),
+        "supervisory": _stats(free + opt),
+        "supervisory_amortised": _stats(free + opt + mean_lin),
+        "supervisory_lin": _stats(refresh),
+        "supervisory_deadline_us": nrlin * result.spec.scenario.Tc * 1e6,
+        "total": _stats(total),
+        "nrlin": nrlin,
+    }
 
 
-def _run_case(
-    label: str, cls: type, options: dict[str, Any], target: float, samples: int, seed: int, repeats: int
-) -> dict:
-    cfg = CONFIGS.get(cls, MpcConfig)(**options)
-    ctrl = cls(cfg, TC, NOMINAL)
-    plant = EddmModel(NOMINAL, TP)
-    n_sub = round(TC / TP)
-    H = ctrl.horizon
-    t = np.arange(samples + H + 1) * TC
-    q_r, qd_r, qdd_r = cubic_train(t)
-    rng = np.random.default_rng(seed)
-    noise = rng.standard_normal((samples, 4)) * np.array([1e-5, 1e-5, 1e-4, 1e-4])
-    delay = getattr(cfg, "delay", 0)  # the loop delays the torque as the controller expects
-    best: dict | None = None
-    for rep in range(repeats + 1):  # rep 0 is the warm-up
-        n = min(WARMUP, samples) if rep == 0 else samples
-        total = np.empty(n)
-        phases = np.empty((n, 3))
-        iters = np.empty(n)
-        notes = 0
-        ise = 0.0
-        x = (0.0, 0.0, 0.0, 0.0)
-        pending = [np.zeros(2)] * delay
-        ctrl.reset(np.zeros(4), np.zeros(2))
-        for k in range(n):
-            ref = Reference(q_r[k : k + H + 1], qd_r[k : k + H + 1], qdd_r[k : k + H + 1])
-            xm = np.array(x) + noise[k]
-            t0 = time.perf_counter_ns()
-            res = ctrl.step(xm, ref)
-            t1 = time.perf_counter_ns()
-            tau2 = ZU if k * TC >= 0.5 * samples * TC else 0.0
-            pending.append(res.u)
-            x = _plant_step(plant, x, pending.pop(0), tau2, n_sub)
-            dg = res.diagnostics
-            total[k] = (t1 - t0) * 1e-3
-            phases[k] = (dg.t_free_us, dg.t_lin_us, dg.t_opt_us)
-            iters[k] = dg.iterations
-            notes += dg.fallback is not None
-            e = np.array(x[:2]) - q_r[k + 1]
-            ise += float(e @ e) * TC
-        if rep > 0 and (best is None or np.median(total) < best["median_us"]):
-            best = _row(label, cls, options, target, samples, total, phases, iters, notes, ise)
-    assert best is not None
-    return best
+# -- compile time ------------------------------------------------------------------------------------
+def compile_seconds() -> dict[str, float]:
+    """Seconds of the kernels' first call in this process (compile, or load from numba's disk cache), per
+    module."""
+    from models.fast import warm_up
+
+    return warm_up()
 
 
-def _row(
-    label: str,
-    cls: type,
-    options: dict[str, Any],
-    target: float,
-    samples: int,
-    total: np.ndarray,
-    phases: np.ndarray,
-    iters: np.ndarray,
-    notes: int,
-    ise: float,
-) -> dict:
-    med = float(np.median(total))
+# -- bench perf --------------------------------------------------------------------------------------
+def eddm_scenario(samples: int, delay: int = 0) -> Scenario:
+    """The timing scenario: ``samples`` samples of Tc = 5 ms, a train of cubic moves, Cf + Zu."""
+    t_end = samples * TC
+    changes = tuple(0.15 + float(i) for i in range(max(1, int(math.ceil(t_end - 0.15)))) if 0.15 + i < t_end)
+    levels = tuple((0.0, 0.0) if i % 2 == 0 else (1.13, 1.10) for i in range(len(changes) + 1))
+    return Scenario(dist="Cf+Zu", Tc=TC, t_end=t_end, t_changes=changes, levels=levels, delay=delay)
+
+
+def arm_scenario(samples: int) -> Scenario:
+    """The Panda's default reference at Tc = 1 ms over ``samples`` samples (at least its 2.5 s)."""
+    Tc = 0.001
+    return Scenario(robot=PANDA, dist="nominal", Tc=Tc, t_end=max(2.5, samples * Tc))
+
+
+def _row(label: str, spec: RunSpec, target: float, res: RunResult) -> dict:
+    us = res.compute_s[np.isfinite(res.compute_s)] * 1e6
+    phases = np.array([(d.t_free_us, d.t_lin_us, d.t_opt_us) for d in res.diagnostics]).reshape(-1, 3)
+    iters = np.array([d.iterations for d in res.diagnostics])
+    med = float(np.median(us))
+    sc = spec.scenario
     return {
         "controller": label,
-        "algo": cls.name,
-        "options": options,
-        "samples": samples,
+        "algo": spec.algo,
+        "robot": sc.robot,
+        "Tc": sc.Tc,
+        "options": dict(spec.options),
+        "samples": int(len(us)),
+        "status": res.status,
         "median_us": med,
-        "p99_us": float(np.percentile(total, 99)),
-        "max_us": float(np.max(total)),
+        "p99_us": float(np.percentile(us, 99)),
+        "max_us": float(np.max(us)),
         "free_us": float(np.median(phases[:, 0])),
         "lin_us": float(np.median(phases[:, 1])),
         "opt_us": float(np.median(phases[:, 2])),
         "other_us": med - float(np.median(phases.sum(axis=1))),
+        "critical_path_us": critical_path(res),
         "iter_median": float(np.median(iters)),
         "iter_max": int(np.max(iters)),
-        "fallbacks": notes,
-        "ise": ise,
+        "iterations_mean": float(np.mean(iters)),
+        "fallbacks": int(res.metrics["fallbacks"]),
+        "ise": float(res.metrics["ise"]),
         "target_us": target,
         "meets_target": bool(med <= target) if math.isfinite(target) else None,
     }
 
 
-def run(samples: int = 2000, seed: int = 0, repeats: int = 1) -> list[dict]:
-    """Time every MPC case over ``samples`` closed-loop steps; one row (dict) per case.
+def _warm(spec: RunSpec) -> None:
+    sc = spec.scenario
+    fields = _fields(sc)
+    fields.update(t_end=min(0.5, sc.t_end), t_changes=(0.15,), levels=sc.levels[:2])
+    run(RunSpec(spec.algo, Scenario(**fields), spec.options))
 
-    Each case runs a 100-sample warm-up, then ``repeats`` timed runs; the row is the timed run with
-    the lowest median (on a shared machine, noise only ever adds time).
 
-    Row keys: controller, algo, options, samples, median_us, p99_us, max_us (per step [us]),
-    free_us / lin_us / opt_us (median per phase [us]), other_us (median total minus the median
-    sum of the phases: bookkeeping, v(k), the result records [us]), iter_median, iter_max,
-    fallbacks (steps whose diagnostics carry a fallback or QP-retry note), ise [rad^2 s],
-    target_us, meets_target. Cases whose solver is not installed are skipped.
+def _time(label: str, spec: RunSpec, target: float, repeats: int) -> dict:
+    _warm(spec)
+    best: dict | None = None
+    for _ in range(repeats):
+        row = _row(label, spec, target, run(spec))
+        if best is None or row["median_us"] < best["median_us"]:
+            best = row
+    assert best is not None
+    return best
+
+
+def _fields(sc: Scenario) -> dict[str, Any]:
+    import dataclasses
+
+    return {f.name: getattr(sc, f.name) for f in dataclasses.fields(sc)}
+
+
+def arms_available() -> str | None:
+    """None when the Panda can be loaded, else the reason it cannot."""
+    try:
+        from models.robots import load_robot
+
+        load_robot(PANDA).controller_model()
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
+def _have(options: dict[str, Any]) -> bool:
+    return options.get("solver", "proxsuite") in installed_solvers()
+
+
+def run_all(samples: int = 2000, repeats: int = 1, arms: bool = True) -> list[dict]:
+    """Time every case; one row (dict) per case.
+
+    Row keys: controller, algo, robot, Tc, options, samples, status, median_us, p99_us, max_us
+    (per step [us]), free_us / lin_us / opt_us (median per phase [us]), other_us (median total
+    minus the median sum of the phases: bookkeeping, the result records [us]), critical_path_us
+    (:func:`critical_path`), iter_median, iter_max, iterations_mean, fallbacks, ise [rad^2 s],
+    target_us, meets_target. Cases whose solver is not installed are skipped; so are the Panda's
+    when it cannot be loaded.
     """
-    if samples < 1:
-        raise ValueError(f"samples: must be >= 1, got {samples!r}")
-    if repeats < 1:
-        raise ValueError(f"repeats: must be >= 1, got {repeats!r}")
-    have = set(installed_solvers())
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 100:
+        raise ConfigError(f"samples: must be a whole number >= 100, got {samples!r}")
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or not 1 <= repeats <= 100:
+        raise ConfigError(f"repeats: must be a whole number in [1, 100], got {repeats!r}")
+    compile_seconds()
     rows = []
-    for label, cls, options, target in CASES:
-        if options.get("solver", "proxsuite") not in have:
+    for label, algo, options, target in CASES:
+        if not _have(options):
             continue
-        rows.append(_run_case(label, cls, options, target, samples, seed, repeats))
+        scen = eddm_scenario(samples, delay=int(options.get("delay", 0)))
+        rows.append(_time(label, RunSpec.make(algo, scen, **options), target, repeats))
+    if arms and arms_available() is None:
+        for label, algo, options, target in ARM_CASES:
+            if _have(options):
+                rows.append(
+                    _time(label, RunSpec.make(algo, arm_scenario(samples), **options), target, repeats)
+                )
     return rows
 
 
-def format_rows(rows: list[dict]) -> str:
-    """A Markdown table of ``run`` rows (times in us)."""
+def format_rows(rows: list[dict], compile_s: dict[str, float] | None = None) -> str:
+    """A Markdown table of ``run_all`` rows (times in us), with the Fig. 2 critical paths (medians)."""
     head = (
-        "| controller | median | p99 | free | lin | opt | other | iters (med/max) | fallbacks "
-        "| target | ok |\n"
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|:-:|\n"
+        "| controller | robot | Tc [ms] | median | p99 | free | lin | opt | other | serial | parallel "
+        "| supervisory | iters (med/max) | fallbacks | target | ok |\n"
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:-:|\n"
     )
     lines = []
     for r in rows:
         target = f"{r['target_us']:.0f}" if math.isfinite(r["target_us"]) else "-"
         ok = {True: "yes", False: "NO", None: "-"}[r["meets_target"]]
+        cp = r["critical_path_us"]
         lines.append(
-            f"| {r['controller']} | {r['median_us']:.1f} | {r['p99_us']:.1f} | {r['free_us']:.1f} | "
-            f"{r['lin_us']:.1f} | {r['opt_us']:.1f} | {r['other_us']:.1f} | "
+            f"| {r['controller']} | {r['robot']} | {r['Tc'] * 1e3:g} | {r['median_us']:.1f} | "
+            f"{r['p99_us']:.1f} | "
+            f"{r['free_us']:.1f} | {r['lin_us']:.1f} | {r['opt_us']:.1f} | {r['other_us']:.1f} | "
+            f"{cp['serial']['median']:.1f} | {cp['parallel']['median']:.1f} | "
+            f"{cp['supervisory']['median']:.1f} | "
             f"{r['iter_median']:.0f}/{r['iter_max']} | {r['fallbacks']} | {target} | {ok} |"
+        )
+    text = head + "\n".join(lines) + "\n"
+    if compile_s:
+        total = sum(compile_s.values())
+        parts = ", ".join(f"{k.rsplit('.', 1)[-1]} {v:.2f}" for k, v in compile_s.items())
+        text += f"\nKernels' first call (compile or disk-cache load), not in the figures: {total:.2f} s "
+        text += f"({parts}).\n"
+    return text
+
+
+# -- bench perf --peers ------------------------------------------------------------------------------
+OURS: tuple[tuple[str, str, dict[str, Any]], ...] = (
+    ("mpc-no", "mpc-no", {}),
+    ("mpc-no goldfarb-idnani", "mpc-no", {"solver": GI}),
+    ("mpc-npln", "mpc-npln", {}),
+    ("mpc-npln daqp", "mpc-npln", {"solver": "daqp"}),
+    ("mpc-npln goldfarb-idnani", "mpc-npln", {"solver": GI}),
+    ("mpc-npla", "mpc-npla", {}),
+    ("mpc-npla python", "mpc-npla", {"kernel": "python"}),
+    ("mpc-npla k1", "mpc-npla", {"nrlin": 10}),
+    ("mpc-npla k1 python", "mpc-npla", {"nrlin": 10, "kernel": "python"}),
+    ("ctc-pid", "ctc-pid", {}),
+    ("ctc-pid python", "ctc-pid", {"kernel": "python"}),
+    ("ctc-pid2dof", "ctc-pid2dof", {}),
+)
+"""Our controllers in the peers table: (label, algo, options); labels without an option are the defaults."""
+PEERS: tuple[tuple[str, str, dict[str, Any]], ...] = (
+    ("casadi-ipopt", "casadi-ipopt", {}),
+    ("casadi-sqp gn", "casadi-sqp", {}),
+    ("casadi-sqp gn jit", "casadi-sqp", {"jit": True}),
+    ("casadi-rti gn", "casadi-rti", {}),
+    ("casadi-rti gn jit", "casadi-rti", {"jit": True}),
+    ("do-mpc", "do-mpc", {}),
+)
+"""The peers (Gauss-Newton Hessians are casadi-sqp's default; casadi-rti is Gauss-Newton by construction)."""
+REFS = ("cubic", "step")
+
+
+def peer_cases(only: str | None = None) -> list[tuple[str, str, dict[str, Any]]]:
+    """The cases of the peers table whose label or algorithm is in ``only`` (comma-separated), installed
+    ones."""
+    from controllers.registry import algorithms
+
+    cases = [c for c in OURS + PEERS if _have(c[2]) and c[1] in algorithms()]
+    if only:
+        want = {s.strip() for s in only.split(",") if s.strip()}
+        valid = sorted({c[0] for c in OURS + PEERS} | {c[1] for c in OURS + PEERS})
+        unknown = sorted(w for w in want if w not in valid)
+        if unknown:
+            raise ConfigError(f"only: unknown controller {unknown[0]!r}; valid: {', '.join(valid)}")
+        cases = [c for c in cases if c[0] in want or c[1] in want]
+    return cases
+
+
+def _peer_ready(algo: str, options: dict[str, Any]) -> str | None:
+    """None when the case can run here, else why not (a missing extra, no C compiler for JIT)."""
+    if not algo.startswith(("casadi", "do-mpc")):
+        return None
+    try:
+        from controllers.peers.problem import c_compiler
+
+        if options.get("jit") and c_compiler() is None:
+            return "no C compiler on PATH for JIT"
+        if algo == "do-mpc":
+            import do_mpc  # noqa: F401
+        else:
+            import casadi  # noqa: F401
+    except ImportError as exc:
+        return f'not installed ({exc.name}); pip install -e ".[peers]"'
+    return None
+
+
+def peers_table(
+    base: Scenario,
+    repeats: int = 3,
+    only: str | None = None,
+    refs: tuple[str, ...] = REFS,
+    options: dict[str, Any] | None = None,
+    progress: bool = False,
+) -> list[dict]:
+    """Our controllers and the peers on ``base`` for each reference, interleaved over ``repeats`` rounds.
+
+    Each round runs every (case, reference) once, in the same order, so that a change of the
+    machine's load hits every case alike. A row pools the steps of its rounds: ``median_us`` and
+    ``p99_us`` over all of them, ``round_medians_us`` per round; ``ise`` is the last round's (the
+    runs are deterministic); ``ratio_no`` and ``ratio_npln`` divide the median by the default
+    mpc-no's and mpc-npln's on the same reference. ``options`` (e.g. N, Nu) go to every case.
+    """
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or not 1 <= repeats <= 100:
+        raise ConfigError(f"repeats: must be a whole number in [1, 100], got {repeats!r}")
+    import warnings
+
+    compile_seconds()
+    warnings.filterwarnings("ignore", module="do_mpc")  # its optional features' import-time notices
+    common = dict(options or {})
+    cases = peer_cases(only)
+    skipped = {c[0]: why for c in cases if (why := _peer_ready(c[1], c[2]))}
+    cases = [c for c in cases if c[0] not in skipped]
+    specs = {}
+    for label, algo, opts in cases:
+        for ref in refs:
+            fields = _fields(base)
+            fields["ref"] = ref
+            specs[label, ref] = RunSpec.make(algo, Scenario(**fields), **{**common, **opts})
+    for spec in specs.values():
+        _warm(spec)
+    samples: dict[tuple[str, str], list[np.ndarray]] = {k: [] for k in specs}
+    last: dict[tuple[str, str], RunResult] = {}
+    build: dict[tuple[str, str], list[float]] = {k: [] for k in specs}
+    for rnd in range(repeats):
+        for key, spec in specs.items():
+            t0 = time.perf_counter()
+            res = run(spec)
+            build[key].append(time.perf_counter() - t0 - float(np.nansum(res.compute_s)))
+            samples[key].append(res.compute_s[np.isfinite(res.compute_s)] * 1e6)
+            last[key] = res
+            if progress:
+                print(
+                    f"round {rnd + 1}/{repeats}: {key[0]} {key[1]} "
+                    f"median {np.median(samples[key][-1]):.1f} us",
+                    flush=True,
+                )
+    rows = []
+    for (label, ref), spec in specs.items():
+        res = last[label, ref]
+        us = np.concatenate(samples[label, ref])
+        iters = [d.iterations for d in res.diagnostics]
+        rows.append(
+            {
+                "algo": spec.algo,
+                "label": label,
+                "ref": ref,
+                "robot": spec.scenario.robot,
+                "Tc": spec.scenario.Tc,
+                "options": dict(spec.options),
+                "status": res.status,
+                "ise": float(res.metrics["ise"]),
+                "median_us": float(np.median(us)),
+                "p99_us": float(np.percentile(us, 99)),
+                "round_medians_us": [float(np.median(s)) for s in samples[label, ref]],
+                "iterations_mean": float(np.mean(iters)) if iters else 0.0,
+                "fallbacks": int(res.metrics["fallbacks"]),
+                "critical_path_us": critical_path(res),
+                "loop_other_s": float(np.median(build[label, ref])),
+            }
+        )
+    for ref in refs:
+        base_no = next((r["median_us"] for r in rows if r["label"] == "mpc-no" and r["ref"] == ref), math.nan)
+        base_npln = next(
+            (r["median_us"] for r in rows if r["label"] == "mpc-npln" and r["ref"] == ref), math.nan
+        )
+        for r in rows:
+            if r["ref"] == ref:
+                r["ratio_no"] = r["median_us"] / base_no
+                r["ratio_npln"] = r["median_us"] / base_npln
+    for label, why in skipped.items():
+        rows.append({"algo": label, "label": label, "ref": "-", "skipped": why, "options": {}})
+    return rows
+
+
+def format_peers(rows: list[dict]) -> str:
+    """The peers table in Markdown: ISE, median and p99 [us], ratios to our mpc-no and mpc-npln,
+    iterations."""
+    head = (
+        "| controller | ref | ISE | median [us] | p99 [us] | / mpc-no | / mpc-npln | iterations "
+        "| fallbacks |\n"
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|\n"
+    )
+    lines = []
+    for r in rows:
+        if "skipped" in r:
+            lines.append(f"| {r['label']} | - | skipped: {r['skipped']} | | | | | | |")
+            continue
+        lines.append(
+            f"| {r['label']} | {r['ref']} | {r['ise']:.6g} | {r['median_us']:.1f} | {r['p99_us']:.1f} | "
+            f"{r['ratio_no']:.3f} | {r['ratio_npln']:.3f} | {r['iterations_mean']:.2f} | {r['fallbacks']} |"
         )
     return head + "\n".join(lines) + "\n"
 
 
+def _median(rows: list[dict], label: str, ref: str, key: str = "median_us") -> float:
+    return next(
+        (r[key] for r in rows if r.get("label") == label and r.get("ref") == ref and key in r), math.nan
+    )
+
+
+def targets(rows: list[dict], ref: str = "cubic") -> list[dict]:
+    """The speed targets as ratios of ``peers_table`` rows on ``ref`` (NaN where a case is missing).
+
+    Each target: ``name``, ``ours`` and ``theirs`` (labels), their medians [us], ``value`` (the
+    ratio as the target states it), ``bound`` and ``met``. MPC-NPLn and MPC-NO take their fastest
+    variant of the run; the proxsuite figure is the default row.
+    """
+
+    def fastest(prefix: str) -> str:
+        cands = [
+            r
+            for r in rows
+            if r.get("label", "").startswith(prefix) and r.get("ref") == ref and "median_us" in r
+        ]
+        cands = [r for r in cands if "python" not in r["label"]]
+        return min(cands, key=lambda r: r["median_us"])["label"] if cands else prefix
+
+    no, npln = fastest("mpc-no"), fastest("mpc-npln")
+    out = []
+
+    def add(name: str, ours: str, theirs: str, kind: str, bound: float) -> None:
+        a, b = _median(rows, ours, ref), _median(rows, theirs, ref)
+        value = a / b if kind in ("fraction", "info") else b / a
+        met = bool(value <= bound) if kind == "fraction" else bool(value >= bound)
+        if math.isnan(value) or kind == "info":
+            met = None
+        out.append(
+            {
+                "name": name,
+                "ours": ours,
+                "theirs": theirs,
+                "ours_us": a,
+                "theirs_us": b,
+                "kind": kind,
+                "value": value,
+                "bound": bound,
+                "met": met,
+            }
+        )
+
+    add("MPC-NO <= 1/3 of casadi-sqp (Gauss-Newton, JIT)", no, "casadi-sqp gn jit", "fraction", 1.0 / 3.0)
+    add("MPC-NO >= 20x faster than casadi-ipopt", no, "casadi-ipopt", "speedup", 20.0)
+    add(
+        "MPC-NPLn (fastest backend) <= 1/3 of casadi-rti (Gauss-Newton, JIT)",
+        npln,
+        "casadi-rti gn jit",
+        "fraction",
+        1.0 / 3.0,
+    )
+    add(
+        "MPC-NPLn proxsuite (the paper's backend), for comparison",
+        "mpc-npln",
+        "casadi-rti gn jit",
+        "info",
+        math.nan,
+    )
+    add(
+        "MPC-NPLa >= 5x faster than the reference (python) path",
+        "mpc-npla",
+        "mpc-npla python",
+        "speedup",
+        5.0,
+    )
+    add(
+        "K1 (nrlin=10) >= 5x faster than the reference path",
+        "mpc-npla k1",
+        "mpc-npla k1 python",
+        "speedup",
+        5.0,
+    )
+    add("CTC-PID >= 2x faster than the reference path", "ctc-pid", "ctc-pid python", "speedup", 2.0)
+    return out
+
+
+def format_targets(items: list[dict]) -> str:
+    """The targets table in Markdown."""
+    head = "| target | ours [us] | theirs [us] | value | bound | met |\n|---|---:|---:|---:|---:|:-:|\n"
+    lines = []
+    for t in items:
+        kind = "x" if t["kind"] == "speedup" else ""
+        bound = {"speedup": f">= {t['bound']:g}x", "fraction": f"<= {t['bound']:.3f}"}.get(t["kind"], "-")
+        met = {True: "yes", False: "NO", None: "-"}[t["met"]]
+        lines.append(
+            f"| {t['name']} ({t['ours']} vs {t['theirs']}) | {t['ours_us']:.1f} | {t['theirs_us']:.1f} | "
+            f"{t['value']:.3f}{kind} | {bound} | {met} |"
+        )
+    return head + "\n".join(lines) + "\n"
+
+
+def grid_wall_time(jobs: int = 2, repeats: int = 1) -> dict[str, Any]:
+    """Wall time of the paper grid (MuJoCo plant, ``jobs`` workers) on each kernel, interleaved over
+    ``repeats``.
+
+    The 'python' figure forces ``kernel = 'python'`` on every run (today's reference path); the
+    'compiled' one is the default. Returns the lowest wall time of each [s] and their ratio.
+    """
+    import tempfile
+    from pathlib import Path
+
+    from bench.paper import paper_grid
+    from bench.sweep import sweep
+
+    specs = paper_grid("mujoco")
+    forced = [
+        RunSpec(s.algo, s.scenario, tuple(sorted(dict(s.options, kernel="python").items()))) for s in specs
+    ]
+    walls: dict[str, list[float]] = {"python": [], "compiled": []}
+    for _ in range(repeats):
+        for name, batch in (("python", forced), ("compiled", specs)):
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
+                sweep(batch, Path(tmp), grid=f"perf-{name}", jobs=jobs, progress=False)
+                walls[name].append(time.perf_counter() - t0)
+    py, co = min(walls["python"]), min(walls["compiled"])
+    return {
+        "runs": len(specs),
+        "jobs": jobs,
+        "python_s": py,
+        "compiled_s": co,
+        "ratio": co / py,
+        "all": walls,
+    }
+
+
 if __name__ == "__main__":
-    print(format_rows(run()))
+    print(format_rows(run_all(), compile_seconds()))

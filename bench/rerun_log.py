@@ -1,26 +1,38 @@
-"""Rerun logging of closed-loop runs: one recording per run, its blueprint, sweep files, the viewer.
+"""Rerun logging of closed-loop runs of any arm: a recording per run, its blueprint, sweep files, the viewer.
 
 All Rerun calls of the project live here (written against ``rerun-sdk`` 0.41; its API moves
 between minor releases, so the dependency is pinned). A run is logged after it has finished, as
 whole columns (``send_columns``), on two timelines: ``sim_time`` (duration, seconds) and ``step``
 (the sample index k).
 
-Entity paths (units in the series names)::
+Entity paths for an arm of n joints, j = 1..n (units in the series names)::
 
-    arm/                       the arm in the vertical x-z plane (z up) [m]
-        link1, link2           one line strip per sample (joint 1 to 2, joint 2 to the tip)
-        joints                 joint 2 and the tip at each sample
-        reference              the reference pose at each sample (faint)
+    arm/                       the arm in 3D (world frame of its MJCF, z up) [m]
+        base                   the fixed base (static)
+        links                  one line strip per link at each sample: a body's position to its child's
+        joints                 the n joint anchors (joint colours) and the tip at each sample
+        reference              the links of the reference pose at each sample (faint)
         tip_path, tip_path_ref the whole measured and reference tip paths (static)
-        predicted_tip          MPC: the tip path over the horizon, forward kinematics of y(k+p|k)
-    position/q1, q1_ref, q2, q2_ref              joint positions and references [rad]
-    error/e1, e2                                 e = q_ref - q [rad]
-    torque/joint{1,2}/computed, applied          u(k) and the torque acting over the interval [N m]
-    torque/joint{1,2}/u_max, u_min, disturbance  limits and the external torque [N m]
+        predicted_tip          MPC: the tip path over the horizon, kinematics of y(k+p|k)
+    position/q{j}, q{j}_ref                      joint positions and references [rad]
+    error/e{j}                                   e = q_ref - q [rad]
+    torque/joint{j}/computed, applied            u(k) and the torque acting over the interval [N m]
+    torque/joint{j}/u_max, u_min, disturbance    limits (the robot's u_max) and the external torque [N m]
     timing/compute_us, budget_us                 controller time per step and the budget Tc [us]
     solver/iterations, fallback                  solver iterations, fallback used (0/1)
-    prediction/q{1,2}/horizon                    MPC: (t, y(k+p|k)) for p = 0..N at each sample k
-    prediction/q{1,2}/reference, measured        the whole q_ref(t) and q(t) in the same plane (static)
+    prediction/q{j}/horizon                      MPC: (t, y(k+p|k)) for p = 0..N at each sample k
+    prediction/q{j}/reference, measured          the whole q_ref(t) and q(t) in the same plane (static)
+
+The arm is drawn from the plant's own MJCF (:class:`ArmGeometry`): at each logged q,
+``mujoco.mj_kinematics`` gives the positions ``data.xpos`` of the bodies of the kinematic chain
+(the world, every body that carries a joint or is an ancestor of one, then the joint-less bodies
+that continue the chain one child at a time, e.g. a flange) and, when the last body has a site
+away from its origin, the farthest such site as the tip. Each link is the segment from a body to
+its child (zero-length ones left out), coloured by the joint that moves it. The EDDM goes through
+the same code: its hinge axes are horizontal (-y), so the chain stays in the vertical x-z plane,
+and a planar arm (all hinge axes parallel) is viewed along its axes; link 1 has the simulated
+set's ``l1 = g p3 / p5`` (P1 included) and link 2 ends at the MJCF's ``tip`` site (0.168 m, not
+fixed by the paper's lumped parameters). Any other arm is viewed in 3D from the front right.
 
 The MPC prediction is drawn as a line strip in a (time [s], q [rad]) plane shown by a 3D view
 with y up and the camera facing the plane: scrubbing the time cursor shows the horizon predicted
@@ -28,9 +40,9 @@ at that sample over the measured and reference curves (zoom in: N Tc is 0.09 s).
 per horizon step cannot show "the prediction made at k" as one curve; a 2D view would draw q
 downwards.
 
-The arm's link 1 has the model's length ``l1 = g p3 / p5`` of the simulated set; link 2 is drawn
-with the MJCF's visual length (``models.mjcf.DEFAULT_PAYLOAD_DISTANCE``, 0.168 m), since the
-paper's lumped parameters do not fix it.
+Recordings of the EDDM have application id ``eddm-bench``; those of another arm
+``eddm-bench-<arm>`` (a blueprint is per application id, and it depends on the number of joints
+and on the arm's size).
 """
 
 from __future__ import annotations
@@ -38,28 +50,30 @@ from __future__ import annotations
 import functools
 import json
 import math
+import re
 import shutil
 import subprocess
 import sys
 import tempfile
 import uuid
 from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from models.errors import EddmError
-from models.params import NOMINAL
 
 if TYPE_CHECKING:
     import rerun as rr
     import rerun.blueprint as rrb
 
     from bench.runner import RunResult
+    from bench.scenarios import Scenario
 
 APP_ID = "eddm-bench"
-"""Application id of every run recording (they share the default blueprint)."""
+"""Application id of every EDDM run recording (they share the default blueprint)."""
 SWEEP_APP_ID = "eddm-bench-sweep"
 """Application id of a sweep file's overview recording (its own blueprint)."""
 TIME = "sim_time"
@@ -67,19 +81,43 @@ TIME = "sim_time"
 STEP = "step"
 """Timeline of the sample index k (sequence)."""
 
-JOINT_COLORS = ((64, 115, 191), (217, 153, 51))
-"""Joint 1 blue, joint 2 orange: the link materials of models/eddm.xml, used everywhere."""
-REF_COLORS = ((150, 185, 235), (245, 205, 140))
-"""References: the joint colours, lighter."""
-APPLIED_COLORS = ((25, 55, 115), (140, 85, 15))
-"""Applied torque: the joint colours, darker."""
+JOINT_COLORS = (
+    (64, 115, 191),
+    (217, 153, 51),
+    (76, 160, 80),
+    (23, 165, 190),
+    (140, 86, 75),
+    (218, 112, 180),
+    (160, 160, 40),
+    (95, 95, 150),
+)
+"""Joint colours, cycled for more joints: joint 1 blue and joint 2 orange are the link materials of
+models/eddm.xml; no red or purple (the torque limits and the disturbance)."""
+BASE_COLOR = (120, 120, 120)
+"""The fixed base and its links."""
+TIP_COLOR = (60, 60, 60)
 LIMIT_COLOR = (200, 60, 60)
 DISTURBANCE_COLOR = (150, 80, 180)
 COMPUTE_COLOR = (70, 160, 90)
 ITER_COLOR = (110, 110, 120)
 
-ARM_RADIUS = (0.015, 0.011)  # [m] drawn link radii
+LINK_RADIUS = (0.025, 0.017)  # drawn link radius at the base and at the tip, times the arm's reach
 PREDICTION_RADIUS = 0.004  # [s or rad] strip radius in the (t, q) plane
+
+
+def joint_color(j: int) -> tuple[int, int, int]:
+    """Colour of joint ``j`` (from 0), cycling :data:`JOINT_COLORS`."""
+    return JOINT_COLORS[j % len(JOINT_COLORS)]
+
+
+def ref_color(j: int) -> tuple[int, int, int]:
+    """Colour of joint ``j``'s reference: its colour, lighter."""
+    return tuple(int(round(c + 0.5 * (255 - c))) for c in joint_color(j))  # type: ignore[return-value]
+
+
+def applied_color(j: int) -> tuple[int, int, int]:
+    """Colour of joint ``j``'s applied torque: its colour, darker."""
+    return tuple(int(round(0.5 * c)) for c in joint_color(j))  # type: ignore[return-value]
 
 
 def _rerun() -> Any:
@@ -93,51 +131,261 @@ def _rerun() -> Any:
     return rerun
 
 
+def app_id(robot_key: str) -> str:
+    """Application id of a run recording of ``robot_key``: ``eddm-bench`` for the EDDM, else per arm."""
+    if robot_key == "eddm":
+        return APP_ID
+    from models.robots import load_robot
+
+    name = load_robot(robot_key).name.split(":", 1)[-1]
+    return f"{APP_ID}-{re.sub(r'[^A-Za-z0-9_.-]+', '_', name).strip('_') or 'arm'}"
+
+
 # -- geometry -----------------------------------------------------------------------------------
-def link2_display_length() -> float:
-    """Drawn length of link 2 [m]: the MJCF's visual link-2 length (not fixed by the paper)."""
-    from models.mjcf import DEFAULT_PAYLOAD_DISTANCE
+@dataclass(frozen=True, eq=False)
+class ArmGeometry:
+    """The drawn kinematic chain of an arm: which MuJoCo bodies are points and which pairs are links.
 
-    return float(DEFAULT_PAYLOAD_DISTANCE)
-
-
-def arm_points(q: np.ndarray, l1: float, l2: float) -> np.ndarray:
-    """Base, joint 2 and tip positions in the x-z plane for joint angles q.
-
-    q = (0, 0) hangs straight down (-z); a positive angle swings towards +x (models/eddm.xml).
-
-    Parameters
-    ----------
-    q : joint angles [rad], (n, 2).
-    l1, l2 : drawn link lengths [m].
-
-    Returns
-    -------
-    (n, 3, 3) points [m]: base, joint 2, tip; each (x, y = 0, z).
+    Points are the chain's bodies (``bodies``, parents before children, the world first) and, if
+    ``tip_site`` is set, that site of the last body. Built once per model; :meth:`points` reuses
+    one MjData (not thread-safe).
     """
-    q = np.asarray(q, dtype=float).reshape(-1, 2)
-    a1, a12 = q[:, 0], q[:, 0] + q[:, 1]
-    pts = np.zeros((len(q), 3, 3))
-    pts[:, 1, 0], pts[:, 1, 2] = l1 * np.sin(a1), -l1 * np.cos(a1)
-    pts[:, 2, 0] = pts[:, 1, 0] + l2 * np.sin(a12)
-    pts[:, 2, 2] = pts[:, 1, 2] - l2 * np.cos(a12)
-    return pts
+
+    model: Any
+    """The compiled ``mujoco.MjModel``."""
+    data: Any
+    """A ``mujoco.MjData`` of it, written by :meth:`points`."""
+    qadr: np.ndarray
+    """qpos addresses of the n joints, in the order of q, (n,)."""
+    joint_ids: np.ndarray
+    """MuJoCo ids of the n joints, (n,)."""
+    bodies: tuple[int, ...]
+    """Body ids of the chain's points."""
+    tip_site: int | None
+    """Site id of the tip (the last point), or None."""
+    names: tuple[str, ...]
+    """Name of each point (body names, then ``site:<name>`` for the tip)."""
+    segments: np.ndarray
+    """Links as (parent point, child point) indexes, (S, 2)."""
+    segment_joint: np.ndarray
+    """The joint (from 0) that moves each link, -1 for links of the fixed base, (S,)."""
+    base: int
+    """Point index of the fixed body that carries the first joint's body."""
+    normal: np.ndarray | None
+    """Planar arm: the common hinge axis in the world (unit), else None."""
+    up: np.ndarray
+    """Up in the world: against gravity (unit), (3,)."""
+    reach: float
+    """Sum of the link lengths [m]."""
+    shared_anchor: np.ndarray
+    """Whether each joint's anchor is an earlier joint's at every pose (the Panda's joints 1 and 2), (n,)."""
+
+    @property
+    def n_points(self) -> int:
+        """Number of points per pose."""
+        return len(self.bodies) + (self.tip_site is not None)
+
+    @property
+    def tip(self) -> int:
+        """Point index of the tip (the last point)."""
+        return self.n_points - 1
+
+    def points(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Chain points and joint anchors for each row of joint angles ``q``.
+
+        Parameters
+        ----------
+        q : joint angles [rad] (or positions [m] of slide joints), (m, n); other qpos entries stay
+            at the model's ``qpos0``. Rows with a non-finite entry give NaN.
+
+        Returns
+        -------
+        points : (m, n_points, 3) world positions [m]: ``data.xpos`` of ``bodies``, then the tip site.
+        anchors : (m, n, 3) ``data.xanchor`` of the joints [m].
+        """
+        return _forward(self.model, self.data, self.qadr, self.joint_ids, self.bodies, self.tip_site, q)
+
+    def tip_points(self, q: np.ndarray) -> np.ndarray:
+        """The tip alone for each row of ``q`` (as :meth:`points`, cheaper), (m, 3) [m]."""
+        import mujoco
+
+        q = np.asarray(q, dtype=float).reshape(-1, len(self.qadr))
+        m, d = self.model, self.data
+        out = np.full((len(q), 3), np.nan)
+        if self.tip_site is not None:
+            src, row = d.site_xpos, self.tip_site
+        else:
+            src, row = d.xpos, self.bodies[-1]
+        where = _qpos_index(self.qadr)
+        kinematics, qpos, tip = mujoco.mj_kinematics, d.qpos, src[row]  # a view into MjData
+        for i in np.flatnonzero(np.all(np.isfinite(q), axis=1)):
+            qpos[where] = q[i]
+            kinematics(m, d)
+            out[i] = tip
+        return out
+
+    def strips(self, pts: np.ndarray) -> np.ndarray:
+        """The links of each pose as 2-point strips, (m, S, 2, 3) [m]."""
+        return pts[:, self.segments]
+
+
+def _qpos_index(qadr: np.ndarray) -> Any:
+    """A slice for contiguous qpos addresses (faster to assign in the per-sample loop), else the array."""
+    lo = int(qadr[0]) if len(qadr) else 0
+    return slice(lo, lo + len(qadr)) if np.array_equal(qadr, np.arange(lo, lo + len(qadr))) else qadr
+
+
+def _forward(
+    model: Any,
+    data: Any,
+    qadr: np.ndarray,
+    joint_ids: np.ndarray,
+    bodies: tuple[int, ...],
+    tip_site: int | None,
+    q: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``mj_kinematics`` at each row of ``q``: chain points and joint anchors (:meth:`ArmGeometry.points`)."""
+    import mujoco
+
+    q = np.asarray(q, dtype=float).reshape(-1, len(qadr))
+    rows = np.flatnonzero(np.all(np.isfinite(q), axis=1))
+    xpos_all = np.full((len(q), model.nbody, 3), np.nan)
+    anchor_all = np.full((len(q), model.njnt, 3), np.nan)
+    site_all = np.full((len(q), model.nsite, 3), np.nan)
+    kinematics, qpos, xpos, xanchor, site_xpos = (
+        mujoco.mj_kinematics,
+        data.qpos,
+        data.xpos,
+        data.xanchor,
+        data.site_xpos,
+    )
+    where = _qpos_index(qadr)
+    for i in rows:  # the hot loop: whole-array copies are cheaper than picking bodies here
+        qpos[where] = q[i]
+        kinematics(model, data)
+        xpos_all[i] = xpos
+        anchor_all[i] = xanchor
+        site_all[i] = site_xpos
+    pts = xpos_all[:, list(bodies)]
+    if tip_site is not None:
+        pts = np.concatenate([pts, site_all[:, tip_site][:, None]], axis=1)
+    return pts, anchor_all[:, joint_ids]
+
+
+def geometry_of(model: Any, joint_names: Iterable[str]) -> ArmGeometry:
+    """The drawn chain of the joints ``joint_names`` of a compiled MjModel (see :class:`ArmGeometry`)."""
+    import mujoco
+
+    joints = [model.joint(name) for name in joint_names]
+    joint_ids = np.array([j.id for j in joints], dtype=int)
+    qadr = np.array([int(j.qposadr[0]) for j in joints], dtype=int)
+    parent = np.asarray(model.body_parentid, dtype=int)
+    jbody = [int(b) for b in model.jnt_bodyid[joint_ids]]
+    chain = {0}
+    for b in jbody:
+        while b != 0 and b not in chain:
+            chain.add(b)
+            b = int(parent[b])
+    last = max(jbody)
+    while True:  # joint-less bodies that continue the chain (a flange, an attachment frame)
+        children = [c for c in range(1, model.nbody) if parent[c] == last]
+        if len(children) != 1:
+            break
+        last = children[0]
+        chain.add(last)
+    bodies = tuple(sorted(chain))
+    index = {b: i for i, b in enumerate(bodies)}
+    sites = [s for s in range(model.nsite) if model.site_bodyid[s] == last]
+    dist = [float(np.linalg.norm(model.site_pos[s])) for s in sites]
+    tip_site = sites[int(np.argmax(dist))] if sites and max(dist) > 1e-6 else None
+    names = tuple(model.body(b).name or f"body{b}" for b in bodies)
+    if tip_site is not None:
+        names += (f"site:{model.site(tip_site).name or tip_site}",)
+
+    moved_by = {b: j for j, b in enumerate(jbody)}  # the last joint of a body wins
+
+    def link_joint(b: int) -> int:
+        while b not in moved_by and b != 0:
+            b = int(parent[b])
+        return moved_by.get(b, -1)
+
+    segs = [(index[int(parent[b])], index[b], link_joint(int(parent[b]))) for b in bodies[1:]]
+    if tip_site is not None:
+        segs.append((index[last], len(bodies), link_joint(last)))
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(0)
+    q0 = np.asarray(model.qpos0)[qadr]
+    probes = np.vstack([q0, q0 + rng.uniform(-1.0, 1.0, (3, len(qadr)))])  # link lengths may depend on q
+    pts, anchors = _forward(model, data, qadr, joint_ids, bodies, tip_site, probes)
+    seg = np.array([(a, b) for a, b, _ in segs], dtype=int).reshape(-1, 2)
+    lengths = np.linalg.norm(pts[:, seg[:, 1]] - pts[:, seg[:, 0]], axis=-1).max(axis=0)
+    keep = lengths > 1e-9
+    gaps = np.linalg.norm(anchors[:, :, None] - anchors[:, None, :], axis=-1).max(axis=0)  # (n, n) [m]
+    shared = np.array([bool(np.any(gaps[i, :i] < 1e-9)) for i in range(len(qadr))], dtype=bool)
+    _forward(model, data, qadr, joint_ids, bodies, tip_site, q0[None])  # the rest pose, for the axes
+    axes = np.array(data.xaxis[joint_ids])
+    normal = None
+    hinge = int(mujoco.mjtJoint.mjJNT_HINGE)
+    if all(int(model.jnt_type[j]) == hinge for j in joint_ids):
+        a0 = axes[0] / np.linalg.norm(axes[0])
+        parallel = all(np.linalg.norm(np.cross(a0, a / np.linalg.norm(a))) < 1e-9 for a in axes)
+        spread = np.ptp(pts[0] @ a0)
+        if parallel and spread < 1e-9:
+            normal = a0
+    g = np.asarray(model.opt.gravity, dtype=float)
+    up = -g / np.linalg.norm(g) if np.linalg.norm(g) > 0 else np.array([0.0, 0.0, 1.0])
+    first = min(jbody)
+    return ArmGeometry(
+        model=model,
+        data=data,
+        qadr=qadr,
+        joint_ids=joint_ids,
+        bodies=bodies,
+        tip_site=tip_site,
+        names=names,
+        segments=seg[keep],
+        segment_joint=np.array([j for (_, _, j), k in zip(segs, keep, strict=True) if k], dtype=int),
+        base=index[int(parent[first])],
+        normal=normal,
+        up=up,
+        reach=float(lengths[keep].sum()),
+        shared_anchor=shared,
+    )
+
+
+@functools.lru_cache(maxsize=16)
+def _geometry(robot_key: str, lumped: Any) -> ArmGeometry:
+    from models.robots import PlantSpec, load_robot
+
+    robot = load_robot(robot_key)
+    plant = robot.make_plant(PlantSpec(kind="mujoco", lumped=lumped))
+    return geometry_of(plant.model, plant.joint_names)
+
+
+def arm_geometry(scenario: Scenario) -> ArmGeometry:
+    """The drawn chain of a scenario's arm, from its MuJoCo plant (built once per arm and parameter set).
+
+    The MuJoCo model is built even for an Euler plant; a payload and added friction are left
+    out (they do not move bodies), the EDDM's lumped set (P1) is kept (it sets l1).
+    """
+    return _geometry(scenario.robot, scenario.plant_spec().lumped)
 
 
 def predicted_outputs(result: RunResult) -> np.ndarray | None:
-    """The MPC predictions y(k+p|k), p = 1..N, of every logged sample [rad], (n, N, 2), or None.
+    """The MPC predictions y(k+p|k), p = 1..N, of every logged sample [rad], (n_samples, N, n), or None.
 
     Samples whose diagnostics carry no prediction (e.g. a fallback) are NaN.
     """
+    nj = result.n_joints
     preds = [d.predicted for d in result.diagnostics]
     shapes = {np.shape(p) for p in preds if p is not None}
     if not shapes:
         return None
     N = max(s[0] for s in shapes)
-    out = np.full((len(preds), N, 2), np.nan)
+    out = np.full((len(preds), N, nj), np.nan)
     for k, p in enumerate(preds):
         if p is not None:
-            p = np.asarray(p, dtype=float).reshape(-1, 2)
+            p = np.asarray(p, dtype=float).reshape(-1, nj)
             out[k, : len(p)] = p
     return out
 
@@ -211,10 +459,17 @@ def send_properties(rec: rr.RecordingStream, result: RunResult) -> None:
 
 
 # -- styling and blueprint ----------------------------------------------------------------------
+def _joint_title(j: int, name: str) -> str:
+    """'joint 2 (elbow)' for joint j (from 1), without a name that only repeats the number."""
+    plain = re.sub(r"[^a-z0-9]", "", name.lower())
+    return f"joint {j}" if plain in (f"joint{j}", f"j{j}", "") else f"joint {j} ({name})"
+
+
 def _series_styles(result: RunResult) -> dict[str, dict[str, Any]]:
     """Static SeriesLines fields of every time-series entity."""
     step_after = "StepAfter"  # torques and flags hold over the sampling interval
     budget_us = result.spec.scenario.Tc * 1e6
+    u_limits = result.spec.scenario.robot_obj.u_max
     styles: dict[str, dict[str, Any]] = {
         "timing/compute_us": {"colors": COMPUTE_COLOR, "names": "controller compute time [us]"},
         "timing/budget_us": {"colors": LIMIT_COLOR, "names": f"budget Tc = {budget_us:g} us", "widths": 1.0},
@@ -229,9 +484,10 @@ def _series_styles(result: RunResult) -> dict[str, dict[str, Any]]:
             "interpolation": step_after,
         },
     }
-    for j in (1, 2):
-        c, rc, ac = JOINT_COLORS[j - 1], REF_COLORS[j - 1], APPLIED_COLORS[j - 1]
-        u_max = NOMINAL.u_max[j - 1]
+    for i in range(result.n_joints):
+        j = i + 1
+        c, rc, ac = joint_color(i), ref_color(i), applied_color(i)
+        u_max = float(u_limits[i])
         styles |= {
             f"position/q{j}": {"colors": c, "names": f"q{j} [rad]", "widths": 2.0},
             f"position/q{j}_ref": {"colors": rc, "names": f"q{j} reference [rad]", "widths": 1.5},
@@ -261,39 +517,101 @@ def _series_styles(result: RunResult) -> dict[str, dict[str, Any]]:
             f"torque/joint{j}/disturbance": {
                 "colors": DISTURBANCE_COLOR,
                 "names": f"tau_ext{j} disturbance [N m]",
+                "widths": 1.0,  # thinner than u, which it would hide where both are zero
                 "interpolation": step_after,
             },
         }
     return styles
 
 
+def _plane_name(normal: np.ndarray, up: np.ndarray) -> str:
+    """'the vertical x-z plane' for a normal along y with z up; 'its plane' for an oblique one."""
+    axes = [k for k in range(3) if abs(normal[k]) < 1e-9]
+    plane = f"the {'xyz'[axes[0]]}-{'xyz'[axes[1]]} plane" if len(axes) == 2 else "its plane"
+    vertical = abs(float(normal @ up)) < 1e-9
+    return plane.replace("the ", "the vertical ") if vertical and plane.startswith("the ") else plane
+
+
+def _arm_view(rr: Any, rrb: Any, geom: ArmGeometry, pts: np.ndarray, label: str) -> Any:
+    """The 3D view of ``arm/``, framed on the points ``pts`` (…, 3) of the run's poses.
+
+    A planar arm is seen along its hinge axis (the EDDM from -y, +x to the right, z up), any
+    other from the front right, a little above; the grid is the plane of motion or the floor.
+    """
+    finite = pts.reshape(-1, 3)
+    finite = finite[np.all(np.isfinite(finite), axis=1)]
+    if not len(finite):
+        finite = np.zeros((1, 3))
+    lo, hi = finite.min(axis=0), finite.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    radius = max(float(np.linalg.norm(finite - centre, axis=1).max()), 0.1)  # [m]
+    up = geom.up
+    if geom.normal is not None:
+        direction = geom.normal
+        grid = rr.components.Plane3D(geom.normal)
+        name = f"arm in {_plane_name(geom.normal, up)} [m]"
+        distance = 3.0 * radius
+    else:
+        e1 = np.array([1.0, 0.0, 0.0]) - up[0] * up
+        e1 = e1 / np.linalg.norm(e1) if np.linalg.norm(e1) > 1e-6 else np.array([0.0, 1.0, 0.0])
+        e2 = np.cross(up, e1)
+        direction = 0.8 * e1 - 1.0 * e2 + 0.55 * up
+        direction = direction / np.linalg.norm(direction)
+        grid = rr.components.Plane3D(up)
+        name = f"{label} in 3D [m]"
+        distance = 3.0 * radius
+    spacing = 0.1 if geom.reach < 3.0 else 0.5  # [m]
+    return rrb.Spatial3DView(
+        origin="/arm",
+        name=name,
+        eye_controls=rrb.EyeControls3D(
+            position=tuple(float(v) for v in centre + distance * direction),
+            look_target=tuple(float(v) for v in centre),
+            eye_up=tuple(float(v) for v in up),
+        ),
+        line_grid=rrb.LineGrid3D(visible=True, spacing=spacing, plane=grid),
+    )
+
+
+def _arm_label(robot_key: str) -> str:
+    """The arm's short name for titles ('eddm', 'franka_emika_panda')."""
+    from models.robots import load_robot
+
+    return load_robot(robot_key).name.split(":", 1)[-1]
+
+
 def blueprint(result: RunResult | None = None, prediction: bool = True) -> rrb.Blueprint:
     """The layout of a run recording: arm and MPC prediction left, time series right.
 
-    ``result`` frames the prediction view on the run's time span and references (a default
-    2.5 s, 0..3 rad frame without it); ``prediction=False`` leaves the MPC view out.
+    ``result`` gives the number of joints and frames the arm and the prediction views on the
+    run (without it: the EDDM's default scenario); ``prediction=False`` leaves the MPC view out.
     """
     rr = _rerun()
     import rerun.blueprint as rrb
 
-    t_end, q_lo, q_hi = 2.5, 0.0, 3.0
+    from bench.scenarios import Scenario
+
     if result is not None:
+        sc = result.spec.scenario
         t_end = float(result.t[-1])
-        finite = result.q_ref[np.all(np.isfinite(result.q_ref), axis=1)]
-        if len(finite):
-            q_lo, q_hi = float(finite.min()), float(finite.max())
+        q_ref = result.q_ref
+        q = result.q
+    else:
+        sc = Scenario()
+        t_end = sc.t_end
+        q_ref = sc.reference(np.arange(0.0, t_end + 1e-9, sc.Tc))[0]
+        q = q_ref
+    robot = sc.robot_obj
+    n = robot.n
+    finite = q_ref[np.all(np.isfinite(q_ref), axis=1)]
+    q_lo, q_hi = (float(finite.min()), float(finite.max())) if len(finite) else (0.0, 3.0)
     t_mid, q_mid = 0.5 * t_end, 0.5 * (q_lo + q_hi)
     span = max(t_end, q_hi - q_lo, 0.5)
 
-    arm_view = rrb.Spatial3DView(
-        origin="/arm",
-        name="arm in the vertical x-z plane [m]",
-        eye_controls=rrb.EyeControls3D(
-            position=(0.0, -2.2, -0.1), look_target=(0.0, 0.0, -0.1), eye_up=(0, 0, 1)
-        ),
-        line_grid=rrb.LineGrid3D(visible=True, spacing=0.1, plane=rr.components.Plane3D.ZX),
-    )
-    left: list[Any] = [arm_view]
+    geom = arm_geometry(sc)
+    stride = max(1, len(q) // 100)  # the view's frame from about 200 poses
+    pts = np.concatenate([geom.points(q[::stride])[0], geom.points(q_ref[::stride])[0]])
+    left: list[Any] = [_arm_view(rr, rrb, geom, pts, _arm_label(sc.robot))]
     if prediction:
         left.append(
             rrb.Spatial3DView(
@@ -305,23 +623,39 @@ def blueprint(result: RunResult | None = None, prediction: bool = True) -> rrb.B
                 line_grid=rrb.LineGrid3D(visible=True, spacing=0.1, plane=rr.components.Plane3D.XY),
             )
         )
+    # Up to three joints each plot has its legend; with more, legends would cover the small plots:
+    # the colours are the joints' (as on the arm) and a series' name shows on hover.
+    legend = None if n <= 3 else rrb.PlotLegend(visible=False)
+    torque_views = [
+        rrb.TimeSeriesView(
+            origin=f"/torque/joint{j}",
+            name=f"{_joint_title(j, robot.joint_names[j - 1])} torque [N m]",
+            plot_legend=legend,
+        )
+        for j in range(1, n + 1)
+    ]
+    torques = (
+        rrb.Horizontal(*torque_views) if n <= 3 else rrb.Grid(*torque_views, grid_columns=math.ceil(n / 2))
+    )
     right = rrb.Vertical(
-        rrb.TimeSeriesView(origin="/position", name="joint positions q and references [rad]"),
-        rrb.TimeSeriesView(origin="/error", name="tracking errors e = q_ref - q [rad]"),
-        rrb.Horizontal(
-            rrb.TimeSeriesView(origin="/torque/joint1", name="joint 1 torque [N m]"),
-            rrb.TimeSeriesView(origin="/torque/joint2", name="joint 2 torque [N m]"),
+        rrb.TimeSeriesView(
+            origin="/position",
+            name="joint positions q and references [rad]" + ("" if n <= 3 else ", references lighter"),
+            plot_legend=legend,
         ),
+        rrb.TimeSeriesView(origin="/error", name="tracking errors e = q_ref - q [rad]", plot_legend=legend),
+        torques,
         rrb.Horizontal(
             rrb.TimeSeriesView(origin="/timing", name="compute time per step vs budget Tc [us]"),
             rrb.TimeSeriesView(origin="/solver", name="solver iterations and fallbacks"),
         ),
-        row_shares=[3, 2, 3, 2],
+        row_shares=[3, 2, 4, 2],
     )
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(*left, row_shares=[3, 2][: len(left)]), right, column_shares=[2, 3]),
-        rrb.TimePanel(timeline=TIME),
-        collapse_panels=False,
+        rrb.BlueprintPanel(state="collapsed"),  # the views get the whole window; the panels open with a click
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline=TIME, state="collapsed"),
     )
 
 
@@ -331,6 +665,14 @@ def _indexes(rr: Any, t: np.ndarray) -> list[Any]:
     return [rr.TimeColumn(TIME, duration=np.asarray(t, dtype=float)), rr.TimeColumn(STEP, sequence=k)]
 
 
+def _logged_samples(result: RunResult) -> tuple[int, int]:
+    """(states, torques) to log: states until the first non-finite one, torques of those samples."""
+    finite = np.all(np.isfinite(result.x), axis=1)
+    n_x = int(np.argmin(finite)) if not finite.all() else len(finite)
+    n_u = min(len(result.diagnostics), max(n_x - 1, 0), len(result.u))
+    return n_x, n_u
+
+
 def send_run(rec: rr.RecordingStream, result: RunResult) -> None:
     """Log one finished run into ``rec`` as whole columns, with static styles (no blueprint).
 
@@ -338,11 +680,10 @@ def send_run(rec: rr.RecordingStream, result: RunResult) -> None:
     """
     rr = _rerun()
     sc = result.spec.scenario
-    finite = np.all(np.isfinite(result.x), axis=1)
-    n_x = int(np.argmin(finite)) if not finite.all() else len(finite)  # states until the first non-finite
-    n_u = min(len(result.diagnostics), max(n_x - 1, 0), len(result.u))  # samples with a torque
+    nj = result.n_joints
+    n_x, n_u = _logged_samples(result)
     t = np.asarray(result.t[:n_x], dtype=float)
-    q, q_ref = result.x[:n_x, :2], result.q_ref[:n_x]
+    q, q_ref = result.q[:n_x], result.q_ref[:n_x]
     t_u = t[:n_u]
     ix_x, ix_u = _indexes(rr, t), _indexes(rr, t_u)
 
@@ -354,15 +695,16 @@ def send_run(rec: rr.RecordingStream, result: RunResult) -> None:
     t_span = np.array([0.0, float(result.t[-1])])
     ix_span = [rr.TimeColumn(TIME, duration=t_span), rr.TimeColumn(STEP, sequence=[0, len(result.t) - 1])]
     diags = result.diagnostics[:n_u]
-    for j in (1, 2):
-        i = j - 1
+    u_limits = sc.robot_obj.u_max
+    for i in range(nj):
+        j = i + 1
         scalars(f"position/q{j}", q[:, i], ix_x)
         scalars(f"position/q{j}_ref", q_ref[:, i], ix_x)
         scalars(f"error/e{j}", q_ref[:, i] - q[:, i], ix_x)
         scalars(f"torque/joint{j}/computed", result.u[:n_u, i], ix_u)
         scalars(f"torque/joint{j}/applied", result.u_applied[:n_u, i], ix_u)
         scalars(f"torque/joint{j}/disturbance", result.tau_ext[:n_u, i], ix_u)
-        u_max = NOMINAL.u_max[i]
+        u_max = float(u_limits[i])
         scalars(f"torque/joint{j}/u_max", np.full(2, u_max), ix_span)
         scalars(f"torque/joint{j}/u_min", np.full(2, -u_max), ix_span)
     scalars("timing/compute_us", result.compute_s[:n_u] * 1e6, ix_u)
@@ -380,39 +722,8 @@ def send_run(rec: rr.RecordingStream, result: RunResult) -> None:
             ),
             static=True,
         )
-
-    # The arm in the x-z plane.
-    l1, l2 = sc.plant_params.l1, link2_display_length()
-    pts, ref_pts = arm_points(q, l1, l2), arm_points(q_ref, l1, l2)
-    rec.log("arm", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    rec.log("arm/base", rr.Points3D([[0.0, 0.0, 0.0]], radii=0.025, colors=[JOINT_COLORS[0]]), static=True)
-    for j, path in ((0, "arm/link1"), (1, "arm/link2")):
-        rec.log(
-            path, rr.LineStrips3D.from_fields(colors=[JOINT_COLORS[j]], radii=[ARM_RADIUS[j]]), static=True
-        )
-        rec.send_columns(path, indexes=ix_x, columns=rr.LineStrips3D.columns(strips=pts[:, j : j + 2]))
-    rec.log(
-        "arm/joints",
-        rr.Points3D.from_fields(colors=[JOINT_COLORS[1], (60, 60, 60)], radii=[0.02, 0.012]),
-        static=True,
-    )
-    rec.send_columns(
-        "arm/joints",
-        indexes=ix_x,
-        columns=rr.Points3D.columns(positions=pts[:, 1:].reshape(-1, 3)).partition(lengths=np.full(n_x, 2)),
-    )
-    rec.log(
-        "arm/reference",
-        rr.LineStrips3D.from_fields(colors=[(170, 170, 170, 120)], radii=[0.005]),
-        static=True,
-    )
-    rec.send_columns("arm/reference", indexes=ix_x, columns=rr.LineStrips3D.columns(strips=ref_pts))
-    rec.log("arm/tip_path", rr.LineStrips3D([pts[:, 2]], colors=[(90, 90, 90)], radii=0.002), static=True)
-    rec.log(
-        "arm/tip_path_ref",
-        rr.LineStrips3D([ref_pts[:, 2]], colors=[(170, 170, 170)], radii=0.002),
-        static=True,
-    )
+    geom = arm_geometry(sc)
+    pts = _send_arm(rec, rr, geom, q, q_ref, ix_x)
 
     # The MPC prediction: at each sample, (t, q) over the horizon from the measured q(k).
     pred = predicted_outputs(result)
@@ -422,29 +733,29 @@ def send_run(rec: rr.RecordingStream, result: RunResult) -> None:
     rec.log("prediction", rr.ViewCoordinates.RIGHT_HAND_Y_UP, static=True)
     N = pred.shape[1]
     t_h = t_u[:, None] + np.arange(N + 1)[None, :] * sc.Tc  # (n_u, N+1) [s]
-    tip = arm_points(pred.reshape(-1, 2), l1, l2)[:, 2].reshape(n_u, N, 3)
-    rec.log(
-        "arm/predicted_tip", rr.LineStrips3D.from_fields(colors=[(40, 170, 80)], radii=[0.004]), static=True
-    )
     has = np.all(np.isfinite(pred), axis=(1, 2))  # samples without a prediction get no strip
     lengths = has.astype(np.int64)
 
     def strips_column(strips: np.ndarray) -> Any:
         return rr.LineStrips3D.columns(strips=strips[has]).partition(lengths=lengths)
 
+    tip = np.full((n_u, N, 3), np.nan)
+    tip[has] = geom.tip_points(pred[has].reshape(-1, nj)).reshape(-1, N, 3)
+    rec.log(
+        "arm/predicted_tip", rr.LineStrips3D.from_fields(colors=[(40, 170, 80)], radii=[0.004]), static=True
+    )
     rec.send_columns(
         "arm/predicted_tip",
         indexes=ix_u,
-        columns=strips_column(np.concatenate([pts[:n_u, 2:3], tip], axis=1)),
+        columns=strips_column(np.concatenate([pts[:n_u, geom.tip][:, None], tip], axis=1)),
     )
-    for j in (1, 2):
-        i = j - 1
+    for i in range(nj):
         y = np.concatenate([q[:n_u, i : i + 1], pred[:, :, i]], axis=1)  # (n_u, N+1)
         strips = np.stack([t_h, y, np.zeros_like(y)], axis=-1)
-        base = f"prediction/q{j}"
+        base = f"prediction/q{i + 1}"
         rec.log(
             f"{base}/horizon",
-            rr.LineStrips3D.from_fields(colors=[JOINT_COLORS[i]], radii=[PREDICTION_RADIUS]),
+            rr.LineStrips3D.from_fields(colors=[joint_color(i)], radii=[PREDICTION_RADIUS]),
             static=True,
         )
         rec.send_columns(f"{base}/horizon", indexes=ix_u, columns=strips_column(strips))
@@ -452,14 +763,82 @@ def send_run(rec: rr.RecordingStream, result: RunResult) -> None:
         ref_curve = np.stack([t, q_ref[:, i], np.zeros_like(t)], axis=-1)
         rec.log(
             f"{base}/measured",
-            rr.LineStrips3D([curve], colors=[APPLIED_COLORS[i]], radii=0.0015),
+            rr.LineStrips3D([curve], colors=[applied_color(i)], radii=0.0015),
             static=True,
         )
         rec.log(
             f"{base}/reference",
-            rr.LineStrips3D([ref_curve], colors=[REF_COLORS[i]], radii=0.0015),
+            rr.LineStrips3D([ref_curve], colors=[ref_color(i)], radii=0.0015),
             static=True,
         )
+
+
+def _send_arm(
+    rec: rr.RecordingStream, rr: Any, geom: ArmGeometry, q: np.ndarray, q_ref: np.ndarray, ix: list[Any]
+) -> np.ndarray:
+    """The arm's links, joints, reference pose and tip paths at every sample; returns the points (m, P, 3)."""
+    m = len(q)
+    pts, anchors = geom.points(q)
+    ref_pts = geom.points(q_ref)[0]
+    S = len(geom.segments)
+    if abs(float(geom.up[2]) - 1.0) < 1e-9:
+        rec.log("arm", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    r = geom.reach
+    taper = np.linspace(0.0, 1.0, S) if S > 1 else np.zeros(S)
+    radii = r * (LINK_RADIUS[0] + (LINK_RADIUS[1] - LINK_RADIUS[0]) * taper)  # [m]
+    colors = [joint_color(j) if j >= 0 else BASE_COLOR for j in geom.segment_joint]
+    rec.log(
+        "arm/base",
+        rr.Points3D([pts[0, geom.base]], radii=1.6 * r * LINK_RADIUS[0], colors=[BASE_COLOR]),
+        static=True,
+    )
+    per_sample = np.full(m, S, dtype=np.int64)
+    rec.log("arm/links", rr.LineStrips3D.from_fields(colors=colors, radii=radii), static=True)
+    rec.send_columns(
+        "arm/links",
+        indexes=ix,
+        columns=rr.LineStrips3D.columns(strips=geom.strips(pts).reshape(-1, 2, 3)).partition(
+            lengths=per_sample
+        ),
+    )
+    nj = anchors.shape[1]
+    joint_pts = np.concatenate([anchors, pts[:, geom.tip][:, None]], axis=1)  # (m, n+1, 3)
+    rec.log(
+        "arm/joints",
+        rr.Points3D.from_fields(
+            colors=[joint_color(j) for j in range(nj)] + [TIP_COLOR],
+            # a joint on an earlier joint's anchor gets a smaller ball inside that one's (no z-fighting)
+            radii=[(0.8 if shared else 1.15) * r * LINK_RADIUS[0] for shared in geom.shared_anchor]
+            + [r * LINK_RADIUS[1]],
+        ),
+        static=True,
+    )
+    rec.send_columns(
+        "arm/joints",
+        indexes=ix,
+        columns=rr.Points3D.columns(positions=joint_pts.reshape(-1, 3)).partition(lengths=np.full(m, nj + 1)),
+    )
+    rec.log(
+        "arm/reference",
+        rr.LineStrips3D.from_fields(colors=[(170, 170, 170, 120)], radii=[0.3 * r * LINK_RADIUS[1]]),
+        static=True,
+    )
+    rec.send_columns(
+        "arm/reference",
+        indexes=ix,
+        columns=rr.LineStrips3D.columns(strips=geom.strips(ref_pts).reshape(-1, 2, 3)).partition(
+            lengths=per_sample
+        ),
+    )
+    rec.log(
+        "arm/tip_path", rr.LineStrips3D([pts[:, geom.tip]], colors=[(90, 90, 90)], radii=0.002), static=True
+    )
+    rec.log(
+        "arm/tip_path_ref",
+        rr.LineStrips3D([ref_pts[:, geom.tip]], colors=[(170, 170, 170)], radii=0.002),
+        static=True,
+    )
+    return pts
 
 
 def _viewer_executable() -> str | None:
@@ -477,7 +856,8 @@ def log_run(
 ) -> rr.RecordingStream:
     """Log one run as its own recording; save it to ``rrd`` and/or stream it to a new viewer.
 
-    The recording has application id ``eddm-bench``, recording id ``result.spec.run_id()`` and
+    The recording has application id :func:`app_id` (``eddm-bench`` for the EDDM), recording id
+    ``result.spec.run_id()`` and
     the run label as its name; properties 'run', 'config' (the resolved configuration, also as
     JSON text) and 'metrics' (ISE and the rest).
 
@@ -488,7 +868,7 @@ def log_run(
     spawn : start a Rerun viewer and stream the recording to it.
     recording : log into this stream instead of a new one (its sinks are kept unless ``rrd`` or
         ``spawn`` is given; it is flushed but not disconnected).
-    send_blueprint : include the default blueprint (off for the second and later runs of a file).
+    send_blueprint : include the default blueprint (off for the second and later runs of an arm in a file).
 
     Returns
     -------
@@ -497,7 +877,9 @@ def log_run(
     rr = _rerun()
     own = recording is None
     rec = (
-        recording if recording is not None else rr.RecordingStream(APP_ID, recording_id=result.spec.run_id())
+        recording
+        if recording is not None
+        else rr.RecordingStream(app_id(result.spec.scenario.robot), recording_id=result.spec.run_id())
     )
     bp = blueprint(result, prediction=predicted_outputs(result) is not None) if send_blueprint else None
     if rrd is not None:
@@ -556,8 +938,9 @@ class SweepRecorder:
     to a part file in a hidden folder beside ``path``; :meth:`close` merges the parts into
     ``path`` (see :func:`merge_rrd`) and removes the folder. The file also holds an overview
     recording (application ``eddm-bench-sweep``) where q, e and u of every run are series on
-    ``overlay/<quantity>/<run id>``, named by the label, so runs can be overlaid in one plot;
-    the per-run recordings are flipped between in the viewer's recording list.
+    ``overlay/<quantity>/<run id>`` (quantity q{j}, e{j}, u{j} for every joint j), named by the
+    label, so runs can be overlaid in one plot; the per-run recordings are flipped between in the
+    viewer's recording list. Each arm's first run carries that arm's default blueprint.
 
     Use as ``rec = SweepRecorder(path); rec.add(result) ...; rec.close()`` or as a context manager.
     """
@@ -575,8 +958,10 @@ class SweepRecorder:
         self._overview: Any = None
         if overview:
             rec = rr.RecordingStream(SWEEP_APP_ID, recording_id=f"sweep-{uuid.uuid4().hex[:12]}")
-            rec.save(str(self._parts_dir / "overview.rrd"), default_blueprint=_overview_blueprint())
+            rec.save(str(self._parts_dir / "overview.rrd"))  # its blueprint at close, for the most joints
             self._overview = rec
+        self._apps: set[str] = set()
+        self._n_joints = 0
 
     @property
     def runs(self) -> int:
@@ -588,7 +973,10 @@ class SweepRecorder:
         if self._closed:
             raise EddmError(f"rrd: SweepRecorder for {self.path} is closed; make a new one")
         part = self._parts_dir / f"{len(self._parts):05d}-{result.spec.run_id()}.rrd"
-        log_run(result, rrd=part, send_blueprint=not self._parts)
+        app = app_id(result.spec.scenario.robot)
+        log_run(result, rrd=part, send_blueprint=app not in self._apps)
+        self._apps.add(app)
+        self._n_joints = max(self._n_joints, result.n_joints)
         self._parts.append(part)
         spec = result.spec
         self._rows.append(
@@ -606,6 +994,7 @@ class SweepRecorder:
         if self._overview is not None:
             rr = _rerun()
             rec = self._overview
+            rec.send_blueprint(_overview_blueprint(self._n_joints or 2), make_active=True, make_default=True)
             rec.send_recording_name(f"sweep overview ({len(self._parts)} runs)")
             lines = ["| run | status | ISE | run id |", "|---|---|---|---|"]
             lines += [
@@ -636,37 +1025,35 @@ def _send_overlay(rec: rr.RecordingStream, result: RunResult) -> None:
     """q, e and u of one run on ``overlay/<quantity>/<run id>``, named by its label."""
     rr = _rerun()
     rid, label = result.spec.run_id(), result.spec.label()
-    finite = np.all(np.isfinite(result.x), axis=1)
-    n_x = int(np.argmin(finite)) if not finite.all() else len(finite)
-    n_u = min(len(result.diagnostics), max(n_x - 1, 0), len(result.u))
-    q, q_ref = result.x[:n_x, :2], result.q_ref[:n_x]
+    n_x, n_u = _logged_samples(result)
+    q, q_ref = result.q[:n_x], result.q_ref[:n_x]
     series = {}
-    for j in (1, 2):
-        series[f"q{j}"] = (q[:, j - 1], n_x, "Linear")
-        series[f"e{j}"] = (q_ref[:, j - 1] - q[:, j - 1], n_x, "Linear")
-        series[f"u{j}"] = (result.u[:n_u, j - 1], n_u, "StepAfter")
+    for i in range(result.n_joints):
+        j = i + 1
+        series[f"q{j}"] = (q[:, i], n_x, "Linear")
+        series[f"e{j}"] = (q_ref[:, i] - q[:, i], n_x, "Linear")
+        series[f"u{j}"] = (result.u[:n_u, i], n_u, "StepAfter")
     for name, (values, n, interp) in series.items():
         path = f"overlay/{name}/{rid}"
         rec.log(path, rr.SeriesLines(names=[label], interpolation_mode=interp), static=True)
         rec.send_columns(path, indexes=_indexes(rr, result.t[:n]), columns=rr.Scalars.columns(scalars=values))
 
 
-def _overview_blueprint() -> rrb.Blueprint:
+def _overview_blueprint(n_joints: int = 2) -> rrb.Blueprint:
+    """The overview's layout: q, e and u of every run, one column per joint, and the summary."""
     import rerun.blueprint as rrb
 
     def view(name: str, title: str) -> Any:
         return rrb.TimeSeriesView(origin=f"/overlay/{name}", name=title)
 
+    joints = range(1, n_joints + 1)
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Grid(
-                view("q1", "q1, all runs [rad]"),
-                view("q2", "q2, all runs [rad]"),
-                view("e1", "e1 = q1_ref - q1, all runs [rad]"),
-                view("e2", "e2 = q2_ref - q2, all runs [rad]"),
-                view("u1", "u1 computed, all runs [N m]"),
-                view("u2", "u2 computed, all runs [N m]"),
-                grid_columns=2,
+                *[view(f"q{j}", f"q{j}, all runs [rad]") for j in joints],
+                *[view(f"e{j}", f"e{j} = q{j}_ref - q{j}, all runs [rad]") for j in joints],
+                *[view(f"u{j}", f"u{j} computed, all runs [N m]") for j in joints],
+                grid_columns=n_joints,
             ),
             rrb.TextDocumentView(origin="/summary", name="runs and ISE"),
             row_shares=[4, 1],

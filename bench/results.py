@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import json
 import math
 import os
 import platform
+import stat
 import subprocess
 from dataclasses import dataclass
 from importlib import metadata
@@ -15,11 +17,14 @@ from pathlib import Path
 from typing import Any
 
 from bench.runner import RunResult, RunSpec
+from models.errors import EddmError
 
 COLUMNS: tuple[tuple[str, type], ...] = (
     ("run_id", str),
     ("label", str),
     ("algo", str),
+    ("robot", str),
+    ("n_joints", int),
     ("ref", str),
     ("dist", str),
     ("Tc", float),
@@ -31,14 +36,12 @@ COLUMNS: tuple[tuple[str, type], ...] = (
     ("status", str),
     ("reason", str),
     ("ise", float),
-    ("ise_q1", float),
-    ("ise_q2", float),
+    ("ise_joints", str),
     ("overshoot_pct", float),
-    ("max_abs_error_q1", float),
-    ("max_abs_error_q2", float),
+    ("max_abs_error", float),
+    ("max_abs_error_joints", str),
     ("saturation_fraction", float),
-    ("control_tv_u1", float),
-    ("control_tv_u2", float),
+    ("control_tv_joints", str),
     ("fallbacks", int),
     ("iterations_mean", float),
     ("compute_us_median", float),
@@ -48,7 +51,9 @@ COLUMNS: tuple[tuple[str, type], ...] = (
     ("wall_s", float),
     ("config", str),
 )
-"""Column names and types of runs.csv."""
+"""Column names and types of runs.csv: one row per run. Per-joint values are in the ``*_joints``
+columns as ';'-separated numbers in joint order (repr, exact), so one schema holds arms of any
+number of joints; ``max_abs_error`` is the largest over the joints [rad]."""
 NONDETERMINISTIC = ("compute_us_median", "compute_us_p99", "compute_us_max", "rt_margin", "wall_s")
 """Columns that measure this machine's speed; every other column is bit-for-bit reproducible."""
 
@@ -64,6 +69,8 @@ def row_from_result(result: RunResult) -> dict[str, Any]:
         "run_id": spec.run_id(),
         "label": spec.label(),
         "algo": spec.algo,
+        "robot": sc.robot,
+        "n_joints": sc.n_joints,
         "ref": sc.ref,
         "dist": sc.dist,
         "Tc": sc.Tc,
@@ -75,14 +82,12 @@ def row_from_result(result: RunResult) -> dict[str, Any]:
         "status": result.status,
         "reason": result.reason,
         "ise": m["ise"],
-        "ise_q1": m["ise_per_joint"][0],
-        "ise_q2": m["ise_per_joint"][1],
+        "ise_joints": join_floats(m["ise_per_joint"]),
         "overshoot_pct": m["overshoot_pct"],
-        "max_abs_error_q1": m["max_abs_error"][0],
-        "max_abs_error_q2": m["max_abs_error"][1],
+        "max_abs_error": max(m["max_abs_error"], default=math.nan),
+        "max_abs_error_joints": join_floats(m["max_abs_error"]),
         "saturation_fraction": m["saturation_fraction"],
-        "control_tv_u1": m["control_tv"][0],
-        "control_tv_u2": m["control_tv"][1],
+        "control_tv_joints": join_floats(m["control_tv"]),
         "fallbacks": m["fallbacks"],
         "iterations_mean": m["iterations_mean"],
         "compute_us_median": m["compute_us"]["median"],
@@ -92,6 +97,16 @@ def row_from_result(result: RunResult) -> dict[str, Any]:
         "wall_s": result.wall_s,
         "config": json.dumps(resolved, sort_keys=True),
     }
+
+
+def join_floats(values) -> str:  # noqa: ANN001 - a sequence of numbers
+    """Per-joint numbers as one field: 'a;b;...' with exact reprs."""
+    return ";".join(repr(float(v)) for v in values)
+
+
+def split_floats(text: str) -> list[float]:
+    """The inverse of :func:`join_floats` ('' gives [])."""
+    return [float(v) for v in text.split(";")] if text else []
 
 
 def failed_row(spec: RunSpec, reason: str) -> dict[str, Any]:
@@ -104,6 +119,7 @@ def failed_row(spec: RunSpec, reason: str) -> dict[str, Any]:
         run_id=spec.run_id(),
         label=spec.label(),
         algo=spec.algo,
+        robot=sc.robot,
         ref=sc.ref,
         dist=sc.dist,
         Tc=sc.Tc,
@@ -130,6 +146,30 @@ def _decode(text: str, typ: type) -> Any:
     return text
 
 
+def _decodes(text: str, typ: type) -> bool:
+    try:
+        _decode(text, typ)
+    except ValueError:
+        return False
+    return True
+
+
+def _is_json(text: str) -> bool:
+    try:
+        json.loads(text)
+    except ValueError:
+        return False
+    return True
+
+
+class ResultsError(EddmError):
+    """A runs.csv that cannot be read as results (not a file, not UTF-8 text, no header...)."""
+
+
+MAX_RESULTS_BYTES = 1 << 30
+"""A runs.csv larger than this is refused (the paper grid's is about 100 kB)."""
+
+
 class ResultsFile:
     """runs.csv in an output folder, appended one row at a time (flushed, so nothing is lost)."""
 
@@ -137,19 +177,107 @@ class ResultsFile:
         self.path = Path(path)
 
     def read(self) -> list[dict[str, Any]]:
-        """All complete rows (a torn last line from an interrupted write is ignored)."""
-        if not self.path.exists():
+        """All complete rows; rows that do not decode (a torn last line from an interrupted write,
+        NUL bytes, a bad number) are left out. No file: no rows. A file that is not a runs.csv at
+        all raises ResultsError (see :meth:`scan`)."""
+        if not os.path.lexists(self.path):
             return []
-        rows = []
-        with self.path.open(newline="") as fh:
-            for raw in csv.DictReader(fh):
-                if None in raw.values() or set(raw) != {c for c, _ in COLUMNS}:
-                    continue
+        return self.scan()[0]
+
+    def scan(self) -> tuple[list[dict[str, Any]], list[str]]:
+        """The rows that decode, and one line per row that does not (``'line N: why'``).
+
+        Raises ResultsError, with one line that names the file and the problem, when the file
+        as a whole is unreadable: missing, not a regular file, not UTF-8 text, empty, a header
+        without exactly the columns of this version (cut, corrupted or older), or a field over
+        the csv module's limit (131072 characters).
+        """
+        path = self.path
+        where = f"results: {path}"
+        fix = "remove or repair it, or re-run the sweep into a new --out"
+        try:
+            st = path.stat()
+        except FileNotFoundError:
+            raise ResultsError(f"{where} does not exist") from None
+        except OSError as exc:
+            raise ResultsError(f"{where} cannot be read: {exc.strerror}") from None
+        if stat.S_ISDIR(st.st_mode):
+            raise ResultsError(f"{where} is a folder, not a file; {fix}")
+        if not stat.S_ISREG(st.st_mode):
+            raise ResultsError(f"{where} is not a regular file; {fix}")
+        if st.st_size > MAX_RESULTS_BYTES:
+            raise ResultsError(f"{where} is {st.st_size} bytes, too large for a runs.csv; {fix}")
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise ResultsError(f"{where} cannot be read: {exc.strerror}") from None
+        try:
+            text = data.decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise ResultsError(
+                f"{where} is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}): not a "
+                f"runs.csv written by a sweep; {fix}"
+            ) from None
+        if not text.strip("\x00 \t\r\n"):
+            raise ResultsError(f"{where} is empty (no header); {fix}")
+        names = [c for c, _ in COLUMNS]
+        types = dict(COLUMNS)
+        reader = csv.reader(io.StringIO(text, newline=""))
+        rows: list[dict[str, Any]] = []
+        problems: list[str] = []
+        try:
+            header = next(reader)
+            if "\x00" in "".join(header) or len(set(header)) != len(header) or set(header) != set(names):
+                missing = [c for c in names if c not in header]
+                extra = [c for c in header if c not in types]
+                details = []
+                if "\x00" in "".join(header):
+                    details.append("NUL bytes")
+                if missing:
+                    details.append(f"missing {', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''}")
+                if extra:
+                    details.append(f"unexpected {', '.join(repr(c[:30]) for c in extra[:3])}")
+                if len(set(header)) != len(header):
+                    details.append("a column twice")
+                raise ResultsError(
+                    f"{where}: its header is not the {len(names)} columns of runs.csv "
+                    f"({'; '.join(details)}): the file is cut, corrupted or from another version; {fix}"
+                )
+            records = []
+            for fields in reader:
+                if fields:  # blank lines carry nothing
+                    records.append((reader.line_num, fields))
+        except csv.Error as exc:
+            raise ResultsError(
+                f"{where} line {reader.line_num}: {exc}: the file is corrupted; {fix}"
+            ) from None
+        torn_last = not text.endswith("\n")
+        for i, (line, fields) in enumerate(records):
+            problem = ""
+            if torn_last and i == len(records) - 1:
+                problem = "torn: the file ends inside this row"
+            elif any("\x00" in f for f in fields):
+                problem = "NUL bytes (a torn or corrupted write)"
+            elif len(fields) != len(header):
+                problem = f"{len(fields)} fields, expected {len(header)} (a torn or corrupted row)"
+            else:
+                raw = dict(zip(header, fields, strict=True))
                 try:
-                    rows.append({name: _decode(raw[name], typ) for name, typ in COLUMNS})
+                    row = {name: _decode(raw[name], types[name]) for name in names}
                 except ValueError:
-                    continue
-        return rows
+                    bad = next(n for n in names if not _decodes(raw[n], types[n]))
+                    kind = "an int" if types[bad] is int else "a float"
+                    problem = f"{bad}: {raw[bad][:40]!r} is not {kind}"
+                else:
+                    if not row["run_id"]:
+                        problem = "no run_id"
+                    elif not _is_json(row["config"]):
+                        problem = "config is not valid JSON (a torn or corrupted row)"
+                    else:
+                        rows.append(row)
+            if problem:
+                problems.append(f"line {line}: {problem}")
+        return rows, problems
 
     def start(self, keep: list[dict[str, Any]]) -> None:
         """Rewrite the file with the header and the rows to keep."""

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
+import heapq
 import json
 import math
 import time
@@ -14,13 +16,33 @@ from typing import Any
 import numpy as np
 
 from bench import metrics
-from bench.scenarios import Scenario, default_horizon
+from bench.scenarios import Scenario
 from controllers.base import Diagnostics, Reference
-from controllers.registry import MPC_ALGORITHMS, make_config, make_controller
-from models.errors import ConfigError
-from models.params import NOMINAL
+from controllers.registry import Context, make_config, make_controller, resolve_options
+from models.errors import ConfigError  # noqa: F401 - re-exported for callers of the runner
 
 MAX_VELOCITY = 200.0  # [rad/s] a state beyond this is taken as divergence
+
+STATUSES = ("ok", "degraded", "unstable", "failed")
+"""Run status classes, from best to worst:
+
+- ``ok``: the run completed, every torque came from the controller's own law or first optimiser,
+  and the tracking criterion holds;
+- ``degraded``: as ok, but some torques came from a fallback or a hold (counted in the reason);
+- ``unstable``: the run completed but the loop did not track: after settling (the last
+  ``SETTLE_WINDOW`` s, when the last move ended at least ``SETTLE_TIME`` s before) some joint's
+  |e| exceeds ``UNSTABLE_ERROR``, or an overshoot exceeds ``UNSTABLE_OVERSHOOT_PCT``, or a joint
+  left its range by more than ``RANGE_MARGIN``, or the torques were saturated in at least
+  ``SUSTAINED_SATURATION`` of the final window's samples;
+- ``failed``: the run could not be completed (divergence |qd| > MAX_VELOCITY or a non-finite
+  state, a controller or plant error, a non-finite ISE), with the reason.
+"""
+UNSTABLE_ERROR = 0.1  # [rad]
+SETTLE_WINDOW = 0.25  # [s]
+SETTLE_TIME = 0.5  # [s]
+UNSTABLE_OVERSHOOT_PCT = 100.0  # [%]
+RANGE_MARGIN = 0.02  # [rad]
+SUSTAINED_SATURATION = 0.9
 
 
 @dataclass(frozen=True)
@@ -35,35 +57,48 @@ class RunSpec:
     @staticmethod
     def make(algo: str, scenario: Scenario, **options: Any) -> RunSpec:
         """A spec from keyword options (an option left out takes its default)."""
-        opts = tuple(sorted(options.items()))
+        opts = tuple(sorted((k, _frozen(v)) for k, v in options.items()))
         return RunSpec(algo, scenario, opts)
 
+    def context(self) -> Context:
+        """What the controller's per-scenario defaults depend on."""
+        sc = self.scenario
+        return Context(sc.Tc, sc.ref, sc.delay, sc.robot_obj.controller_model(), sc.robot, tuple(sc.levels[0]))
+
     def controller_options(self) -> dict[str, Any]:
-        """Options with the harness defaults filled in (N by Tc, T_ref for steps, delay-aware MPC)."""
-        opts = dict(self.options)
-        if self.algo in MPC_ALGORITHMS:
-            opts.setdefault("N", default_horizon(self.scenario.Tc))
-            if self.scenario.ref == "step":
-                opts.setdefault("t_ref", 0.95)
-            aware = opts.pop("delay_aware", True)
-            opts.setdefault("delay", self.scenario.delay if aware else 0)
-        return opts
+        """Options with the entry's per-scenario defaults filled in (e.g. N by Tc, T_ref for steps)."""
+        return resolve_options(self.algo, self.context(), dict(self.options))
 
     def resolved(self) -> dict[str, Any]:
-        """The fully resolved configuration (validated), as plain JSON-able values."""
-        cfg = make_config(self.algo, self.controller_options())
-        scen = dataclasses.asdict(self.scenario)
-        return _plain({"algo": self.algo, "scenario": scen, "controller": dataclasses.asdict(cfg)})
+        """The fully resolved configuration (validated), as plain JSON-able values (computed once)."""
+        return json.loads(_resolved_text(self))
 
     def run_id(self) -> str:
-        """A stable hash of the resolved configuration."""
-        text = json.dumps(self.resolved(), sort_keys=True)
-        return hashlib.sha256(text.encode()).hexdigest()[:12]
+        """A stable hash of the resolved configuration (computed once per spec)."""
+        return _run_id(self)
 
     def label(self) -> str:
         """A readable description, e.g. 'mpc-npln Nu=2 | cubic Cf+Zu Tc=0.005 delay=0 plant=mujoco'."""
         opts = " ".join(f"{k}={_fmt(v)}" for k, v in self.options)
         return f"{self.algo}{' ' + opts if opts else ''} | {self.scenario.label()}"
+
+
+def _frozen(v: Any) -> Any:
+    if isinstance(v, (list, tuple)):
+        return tuple(_frozen(a) for a in v)
+    return v
+
+
+@functools.lru_cache(maxsize=1 << 16)
+def _resolved_text(spec: RunSpec) -> str:
+    cfg = make_config(spec.algo, spec.controller_options())
+    scen = dataclasses.asdict(spec.scenario)
+    return json.dumps(_plain({"algo": spec.algo, "scenario": scen, "controller": dataclasses.asdict(cfg)}), sort_keys=True)
+
+
+@functools.lru_cache(maxsize=1 << 16)
+def _run_id(spec: RunSpec) -> str:
+    return hashlib.sha256(_resolved_text(spec).encode()).hexdigest()[:12]
 
 
 def _fmt(v: Any) -> str:
@@ -102,6 +137,9 @@ class RunResult:
     compute_s: np.ndarray
     """Wall time of each controller step [s], (Nsym,)."""
     diagnostics: list[Diagnostics]
+    apply_substep: np.ndarray | None = None
+    """Real-time modes: plant substeps of Tp after k Tc at which u(k) started to act, (Nsym,); -1 if it
+    never acted (a later torque overtook it, or the run ended first); None for the fixed delay."""
     status: str = "ok"
     """'ok' or 'failed'."""
     reason: str = ""
@@ -110,9 +148,14 @@ class RunResult:
     wall_s: float = 0.0
 
     @property
+    def n_joints(self) -> int:
+        """Number of joints."""
+        return self.u.shape[1]
+
+    @property
     def q(self) -> np.ndarray:
-        """Joint positions at the samples [rad], (Nsym+1, 2)."""
-        return self.x[:, :2]
+        """Joint positions at the samples [rad], (Nsym+1, n)."""
+        return self.x[:, : self.u.shape[1]]
 
 
 def run(spec: RunSpec) -> RunResult:
@@ -123,35 +166,46 @@ def run(spec: RunSpec) -> RunResult:
     The plant integrates n = Tc / Tp substeps per sample. A non-finite or absurd state ends the
     run as failed with the reason; what was simulated until then is kept.
     """
-    from models.plants import make_plant, substeps
+    from models.plants import substeps
 
     wall0 = time.perf_counter()
     sc = spec.scenario
+    robot = sc.robot_obj
+    nj = robot.n
     n_sub = substeps(sc.Tc, sc.Tp)
-    controller = make_controller(spec.algo, sc.Tc, spec.controller_options(), NOMINAL)
-    plant = make_plant(sc.plant, sc.plant_params, payload=sc.payload, Tp=sc.Tp)
+    ctx = spec.context()
+    controller = make_controller(spec.algo, sc.Tc, spec.controller_options(), ctx.robot)
+    plant = robot.make_plant(sc.plant_spec())
     n = sc.n_samples
     H = int(controller.horizon)
     t_ref = np.arange(n + H + 1) * sc.Tc
     q_r, qd_r, qdd_r = sc.reference(t_ref)
-    x0 = np.array([q_r[0, 0], q_r[0, 1], 0.0, 0.0])
-    plant.reset(x0[:2], x0[2:])
-    controller.reset(x0, np.zeros(2))
+    x0 = np.concatenate([q_r[0], np.zeros(nj)])
+    plant.reset(x0[:nj], x0[nj:])
+    controller.reset(x0, np.zeros(nj))
 
-    xs = np.full((n + 1, 4), np.nan)
-    us = np.full((n, 2), np.nan)
-    ua = np.full((n, 2), np.nan)
-    te = np.zeros((n, 2))
+    xs = np.full((n + 1, 2 * nj), np.nan)
+    us = np.full((n, nj), np.nan)
+    ua = np.full((n, nj), np.nan)
+    te = np.zeros((n, nj))
     cs = np.full(n, np.nan)
     diags: list[Diagnostics] = []
-    pending: deque[np.ndarray] = deque(np.zeros(2) for _ in range(sc.delay))
+    pending: deque[np.ndarray] = deque(np.zeros(nj) for _ in range(sc.delay))
+    realtime = sc.delay_source != "fixed"
+    if realtime:  # each torque acts from its own substep: a time-ordered queue of (substep, k, u)
+        from bench.scenarios import compute_substeps, read_delay_trace
+
+        trace = read_delay_trace(sc.delay_trace) if sc.delay_source == "trace" else None
+        events: list[tuple[int, int, np.ndarray]] = []
+        u_act, k_act = np.zeros(nj), -1
+        applied = np.full(n, -1, dtype=np.int64)
     status, reason = "ok", ""
     perf = time.perf_counter
     k_done = 0
     for k in range(n + 1):
         x = plant.state
         xs[k] = x
-        if not np.all(np.isfinite(x)) or abs(x[2]) > MAX_VELOCITY or abs(x[3]) > MAX_VELOCITY:
+        if not np.all(np.isfinite(x)) or np.abs(x[nj:]).max() > MAX_VELOCITY:
             status, reason = (
                 "failed",
                 f"diverged at t = {k * sc.Tc:.4f} s: state {np.array2string(x, precision=3)}",
@@ -172,8 +226,8 @@ def run(spec: RunSpec) -> RunResult:
             break
         cs[k] = perf() - t0
         u = np.asarray(res.u, dtype=float)
-        if not np.all(np.isfinite(u)):
-            status, reason = "failed", f"non-finite torque at t = {k * sc.Tc:.4f} s"
+        if u.shape != (nj,) or not np.all(np.isfinite(u)):
+            status, reason = "failed", f"non-finite torque or wrong shape {u.shape} at t = {k * sc.Tc:.4f} s"
             break
         us[k] = u
         diags.append(res.diagnostics)
@@ -185,7 +239,28 @@ def run(spec: RunSpec) -> RunResult:
         ua[k] = u_now
         tau = sc.external_torque(k * sc.Tc)
         te[k] = tau
-        plant.step(u_now, n_sub, tau if tau[0] or tau[1] else None)
+        try:
+            if realtime:
+                c_us = trace[k] if trace is not None else cs[k] * 1e6
+                heapq.heappush(events, (k * n_sub + compute_substeps(c_us, sc.compute_scale, sc.Tp), k, u))
+                t_sub, end = k * n_sub, (k + 1) * n_sub
+                while t_sub < end:
+                    while events and events[0][0] <= t_sub:
+                        at, j, uj = heapq.heappop(events)
+                        if j > k_act:  # a torque overtaken by a later one never acts
+                            u_act, k_act = uj, j
+                            applied[j] = at - j * n_sub
+                    nxt = min(end, events[0][0]) if events else end
+                    plant.step(u_act, nxt - t_sub, tau if tau.any() else None)
+                    t_sub = nxt
+                ua[k] = u_act
+            else:
+                plant.step(u_now, n_sub, tau if tau.any() else None)
+        except Exception as exc:  # e.g. MuJoCo's numerical blow-up: the run failed, the sweep goes on
+            status, reason = "failed", f"plant error at t = {k * sc.Tc:.4f} s: {exc}"
+            k_done = k + 1
+            xs[k + 1] = np.nan
+            break
         k_done = k + 1
 
     result = RunResult(
@@ -200,36 +275,83 @@ def run(spec: RunSpec) -> RunResult:
         diagnostics=diags,
         status=status,
         reason=reason,
+        apply_substep=applied if realtime else None,
     )
     result.metrics = compute_metrics(result, k_done)
+    if result.status == "ok":
+        result.status, result.reason = classify(result)
     result.wall_s = time.perf_counter() - wall0
     return result
+
+
+def classify(result: RunResult) -> tuple[str, str]:
+    """The status class of a completed run (see :data:`STATUSES`) and its reason."""
+    sc = result.spec.scenario
+    m = result.metrics
+    if not math.isfinite(m["ise"]):
+        return "failed", f"ISE is not finite ({m['ise']!r})"
+    n = len(result.u)
+    robot = sc.robot_obj
+    problems: list[str] = []
+    last_move_end = (sc.t_changes[-1] + (sc.t_move if sc.ref == "cubic" else 0.0)) if sc.t_changes else 0.0
+    window = max(1, int(round(min(SETTLE_WINDOW, 0.1 * sc.t_end) / sc.Tc)))
+    if sc.t_end - last_move_end >= SETTLE_TIME:
+        e = np.abs(result.q_ref[-window:] - result.q[-window:])
+        worst = float(e.max())
+        if worst > UNSTABLE_ERROR:
+            j = int(np.unravel_index(np.argmax(e), e.shape)[1])
+            problems.append(f"|e| {worst:.3g} rad on joint {j + 1} after settling (bound {UNSTABLE_ERROR:g} rad)")
+    if m["overshoot_pct"] > UNSTABLE_OVERSHOOT_PCT:
+        problems.append(f"overshoot {m['overshoot_pct']:.0f} % (bound {UNSTABLE_OVERSHOOT_PCT:g} %)")
+    q = result.q
+    below = q < robot.q_min - RANGE_MARGIN
+    above = q > robot.q_max + RANGE_MARGIN
+    if below.any() or above.any():
+        j = int(np.argmax((below | above).any(axis=0)))
+        problems.append(f"joint {j + 1} left its range [{robot.q_min[j]:.3g}, {robot.q_max[j]:.3g}] rad")
+    sat = np.abs(result.u[-window:]) >= robot.u_max - 1e-9
+    settled = sc.t_end - last_move_end >= SETTLE_TIME
+    if n and settled and sat.any(axis=1).mean() >= SUSTAINED_SATURATION:
+        problems.append(f"torques saturated in {sat.any(axis=1).mean() * 100:.0f} % of the final {window} samples")
+    if problems:
+        return "unstable", "; ".join(problems)
+    degraded = [d for d in result.diagnostics if d.degraded]
+    if degraded:
+        holds = sum(1 for d in degraded if d.status == "hold")
+        return "degraded", (
+            f"{len(degraded)} of {n} torques from a fallback ({holds} held u(k-1)); first: {degraded[0].fallback}"
+        )
+    return "ok", ""
 
 
 def compute_metrics(result: RunResult, k_done: int) -> dict[str, Any]:
     """Metrics of a run; for a failed run ISE is NaN and the rest cover what was simulated."""
     sc = result.spec.scenario
-    ok = result.status == "ok"
+    ok = result.status != "failed"
     q, q_ref = result.q[: k_done + 1], result.q_ref[: k_done + 1]
-    total, per_joint = metrics.ise(q, q_ref, sc.Tc) if ok else (math.nan, np.full(2, math.nan))
+    nj = q.shape[1]
+    total, per_joint = metrics.ise(q, q_ref, sc.Tc) if ok else (math.nan, np.full(nj, math.nan))
     e = np.abs(q_ref - q)
     u = result.u[:k_done]
     kappa = metrics.overshoot(result.t[: k_done + 1], q, sc.levels, sc.t_changes, min_step=1e-9) if ok else []
     kappa_main = [r["kappa_pct"] for r in kappa if abs(r["move_rad"]) >= metrics.OVERSHOOT_MIN_MOVE]
-    fallbacks = sum(1 for d in result.diagnostics if d.fallback)
+    fallbacks = sum(1 for d in result.diagnostics if d.degraded)
+    notes = sum(1 for d in result.diagnostics if d.fallback and not d.degraded)
     iters = [d.iterations for d in result.diagnostics]
     return {
         "ise": total,
         "ise_per_joint": [float(v) for v in per_joint],
         "overshoot_pct": max(kappa_main, default=0.0) if ok else math.nan,
         "overshoot": kappa,
-        "max_abs_error": [float(v) for v in np.nanmax(e, axis=0)] if len(e) else [math.nan, math.nan],
-        "saturation_fraction": metrics.saturation_fraction(u, NOMINAL.u_max),
+        "max_abs_error": [float(v) for v in np.nanmax(e, axis=0)] if len(e) else [math.nan] * nj,
+        "saturation_fraction": metrics.saturation_fraction(u, sc.robot_obj.u_max),
         "control_tv": [float(v) for v in metrics.total_variation(u)],
         "compute_us": metrics.timing(result.compute_s[:k_done], sc.Tc),
         "fallbacks": fallbacks,
+        "solver_notes": notes,
         "iterations_mean": float(np.mean(iters)) if iters else 0.0,
         "samples": k_done,
+        "deterministic": sc.deterministic,
     }
 
 
@@ -239,5 +361,3 @@ def validate(spec: RunSpec) -> None:
 
     substeps(spec.scenario.Tc, spec.scenario.Tp)
     spec.resolved()
-    if spec.scenario.payload is not None and spec.scenario.payload[1] <= 0:
-        raise ConfigError("payload_distance: must be > 0 [m]")

@@ -1,206 +1,130 @@
-"""The paper's Tables 1-5 with our numbers beside the published ones, claims and deviations."""
+"""Results tables: the paper's report for the paper grid (:mod:`bench.paper.report`), a results table
+for any other grid, and the peers beside ours."""
 
 from __future__ import annotations
 
-import csv
-import io
+import json
 import math
-from pathlib import Path
 from typing import Any
 
-from bench.claims import check_claims
-from bench.paper import PAPER_PLANTS, Cell, paper_cells
-from bench.results import Provenance, ResultsFile
-from bench.sweep import PROVENANCE_FILE, RUNS_FILE
+from bench.paper import PAPER_PLANTS
+from bench.paper.report import format_csv, format_markdown, load
+from bench.results import Provenance
 
-TABLE_TITLES = {
-    1: "Table 1. ISE of the MPC algorithms, cubic references, Tc = 0.005 s, N = 18",
-    2: "Table 2. ISE of the MPC algorithms with internal reference T_ref = 0.95, step references",
-    3: "Table 3. CTC-PID (alpha = 18, 20) vs MPC-NPLn (N = 18, Nu = 2), cubic references",
-    4: "Table 4. CTC-PID2dof (alpha = 16, 16, T_F = 0.15 s) vs MPC-NPLn (T_ref = 0.95), step references",
-    5: "Table 5. MPC-NPLn (Nu = 2) and CTC-PID vs sampling period and delay tau_u = Tc, cubic references",
-}
-SCALE = {1: 1e-3, 2: 1.0, 3: 1e-3, 4: 1.0, 5: 1e-3}
-"""Unit of each table's ISE columns, as in the paper (1e-3 = values shown x 10^-3)."""
-
-KNOWN_DEVIATIONS = (
-    "Reference levels are not given by the paper; we use (0, 0) -> (1.13, 1.10) at 0.15 s -> (1.05, 2.86) "
-    "at 1.5 s rad, inferred by least squares on 11 published cells (ASSUMPTIONS.md §1).",
-    "Cubic moves last 0.5 s with velocity and acceleration known to the controllers over the horizon; steps "
-    "jump at the change time (ASSUMPTIONS.md §2).",
-    "Zu = +4 N m on joint 2's torque from 1.25 s to the end, added after the actuator limits; P1 changes the "
-    "plant only (ASSUMPTIONS.md §3).",
-    "Zero-order hold at t = k Tc; with tau_u = Tc the torque computed from x(k) acts over [(k+1) Tc, "
-    "(k+2) Tc); ISE sums samples k = 1..Nsym (ASSUMPTIONS.md §4).",
-    "Eq. (34) is used with C21 = +p3 sin(q2) qd1, the physically consistent sign; the printed sign is "
-    "negative (ASSUMPTIONS.md §5). Eq. (20)'s printed upper block [0 I] is used as the exact Jacobian "
-    "[I, Tc I] of the Euler model (3).",
-    "No rate or output constraints (the paper gives none) (ASSUMPTIONS.md §6).",
-    "CTC-PID: derivative on the measured velocity, rectangle-rule integral, Coulomb compensation with "
-    "sgn(measured velocity), no anti-windup; CTC-PID2dof: exact first-order prefilter (ASSUMPTIONS.md §7).",
-    "Table 3's CTC-PID 'none' cell (0.0015e-3) is far below what a zero-order-hold CTC-PID at Tc = 5 ms "
-    "gives on this plant; it is reported, not tuned to (ASSUMPTIONS.md §8).",
-    "The plant is MuJoCo (the paper simulated the explicit Euler model (3) at Tp = 1e-4 s); the Euler plant "
-    "is available with --plant euler and the two agree to about 1e-3 rad.",
-    "Jacobians are analytic (the paper used finite differences); MPC-NO is our SQP (the paper used "
-    "fmincon) and MPC-NPLn's QP is proxsuite (the paper used quadprog).",
-    "CTC-PID2dof takes the feed-forward velocity and acceleration from the prefilter state (ASSUMPTIONS.md "
-    "§7); the paper does not say. Without them (feedforward = false) its ISE is 0.717 / 0.709 / 0.848 "
-    "(none / Zu / P1) against the paper's 0.7221 / 0.6953 / 0.7731; see grids/ctc2dof_variants.toml.",
-    "CTC-PID's ISE depends on the friction model of the plant far more than MPC's: its Coulomb "
-    "compensation sgn(measured velocity) fights MuJoCo's stiction near rest, while the paper's Euler plant "
-    "uses sgn() as well. `--grid paper-euler` runs every cell on the paper's Euler plant; "
-    "`coulomb_deadband` (off by default, not in the paper) and grids/ctc_friction.toml show the effect.",
-    "Overshoot kappa is the largest excursion beyond the new level, in the direction of the move, as a "
-    "percentage of the move, over every reference change and joint whose move is at least 0.2 rad (joint "
-    "1's second move, 0.08 rad, is excluded: its excursion is the coupling from joint 2's 1.76 rad swing, "
-    "0.07-0.14 rad for MPC, not an overshoot; `bench run --json` lists kappa for every change and joint).",
-)
+__all__ = [
+    "format_csv",
+    "format_grid_markdown",
+    "format_markdown",
+    "format_peers_markdown",
+    "is_paper_grid",
+    "load",
+    "peer_records",
+]
 
 
-def load(results_dir: str | Path) -> tuple[dict[str, dict[str, Any]], Provenance | None]:
-    """Rows of a results folder keyed by run_id, and its provenance."""
-    results_dir = Path(results_dir)
-    rows = ResultsFile(results_dir / RUNS_FILE).read()
-    return {r["run_id"]: r for r in rows}, Provenance.read(results_dir / PROVENANCE_FILE)
-
-
-def _lookup(rows: dict[str, dict[str, Any]]):
-    ids = {}
-
-    def lookup(cell: Cell) -> dict[str, Any] | None:
-        key = id(cell.spec)
-        if key not in ids:
-            ids[key] = cell.spec.run_id()
-        return rows.get(ids[key])
-
-    return lookup
-
-
-def _ours(row: dict[str, Any] | None) -> float:
-    return math.nan if row is None or row["status"] != "ok" else float(row["ise"])
-
-
-def plant_of(prov: Provenance | None) -> str:
-    """The plant of a paper-grid results folder (from its grid name)."""
-    return PAPER_PLANTS.get(prov.grid, "mujoco") if prov is not None else "mujoco"
-
-
-def cell_records(rows: dict[str, dict[str, Any]], plant: str = "mujoco") -> list[dict[str, Any]]:
-    """One record per paper cell: table, row, column, ours, paper, ratio, overshoot."""
-    lookup = _lookup(rows)
-    out = []
-    for cell in paper_cells(plant):
-        row = lookup(cell)
-        ours = _ours(row)
-        out.append(
-            {
-                "table": cell.table,
-                "row": cell.row,
-                "column": cell.column,
-                "ours": ours,
-                "paper": cell.paper_ise,
-                "ratio": ours / cell.paper_ise if cell.paper_ise else math.nan,
-                "ours_overshoot_pct": math.nan if row is None else float(row["overshoot_pct"]),
-                "paper_overshoot_pct": cell.paper_overshoot_pct,
-                "status": "missing" if row is None else row["status"],
-                "reason": "" if row is None else row["reason"],
-                "run_id": cell.spec.run_id(),
-            }
-        )
-    return out
-
-
-def _num(v: float, scale: float) -> str:
-    if v is None or (isinstance(v, float) and math.isnan(v)):
+def _fmt_num(v: Any, fmt: str) -> str:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
         return "-"
-    return f"{v / scale:.4f}"
+    return "-" if math.isnan(f) else format(f, fmt)
 
 
-def summary(records: list[dict[str, Any]]) -> str:
-    """How many cells lie within +-10 %, +-25 %, +-50 % of the published values."""
-    ratios = [r["ratio"] for r in records if not math.isnan(r["ratio"])]
-    n = len(records)
-    parts = [
-        f"{sum(abs(x - 1) <= b for x in ratios)}/{n} within ±{int(b * 100)} %" for b in (0.10, 0.25, 0.50)
-    ]
-    missing = n - len(ratios)
-    return ", ".join(parts) + (f"; {missing} cells missing or failed" if missing else "")
-
-
-def format_markdown(rows: dict[str, dict[str, Any]], prov: Provenance | None) -> str:
-    """The whole report in Markdown."""
-    plant = plant_of(prov)
-    records = cell_records(rows, plant)
-    lines = [
-        f"# EDDM benchmark: the paper's Tables 1-5, ours ({plant} plant) beside the published values",
-        "",
-    ]
+def format_grid_markdown(rows: dict[str, dict[str, Any]], prov: Provenance | None) -> str:
+    """A results table of any grid: one line per run (robot, scenario, controller) with ISE, max |e|,
+    saturation, compute median / p99 and status, grouped by robot and disturbance."""
+    lines = [f"# Results of grid `{prov.grid if prov else '?'}`", ""]
     if prov is not None:
         v = ", ".join(f"{k} {val}" for k, val in prov.versions.items())
         lines += [
-            f"Grid `{prov.grid}` ({prov.n_runs} runs, hash {prov.grid_hash}); commit {prov.commit}; {v}; "
-            f"CPU {prov.cpu} ({prov.cores} cores); Python {prov.python}.",
+            f"{prov.n_runs} runs (hash {prov.grid_hash}); commit {prov.commit}; {v}; CPU {prov.cpu} "
+            f"({prov.cores} cores); Python {prov.python}.",
             "",
         ]
-    lines += [f"**Agreement:** {summary(records)}. Ratio = ours / paper.", ""]
-    for table in range(1, 6):
-        recs = [r for r in records if r["table"] == table]
-        scale = SCALE[table]
-        unit = " (ISE x 10^-3)" if scale == 1e-3 else ""
-        lines += [f"## {TABLE_TITLES[table]}{unit}", ""]
-        cols = list(dict.fromkeys(r["column"] for r in recs))
-        has_kappa = any(r["paper_overshoot_pct"] is not None for r in recs)
-        header = ["row"]
-        for c in cols:
-            header += [f"{c} ours", f"{c} paper", f"{c} ratio"]
-            if has_kappa:
-                header += [f"{c} κ ours [%]", f"{c} κ paper [%]"]
-        lines.append("| " + " | ".join(header) + " |")
-        lines.append("|" + "---|" * len(header))
-        for row_label in dict.fromkeys(r["row"] for r in recs):
-            cells = ["**" + row_label + "**"]
-            for c in cols:
-                match = [r for r in recs if r["row"] == row_label and r["column"] == c]
-                if not match:
-                    cells += ["", "", ""] + (["", ""] if has_kappa else [])
-                    continue
-                r = match[0]
-                ratio = "-" if math.isnan(r["ratio"]) else f"{r['ratio']:.2f}"
-                if r["status"] == "failed":
-                    ratio = "failed"
-                cells += [_num(r["ours"], scale), _num(r["paper"], scale), ratio]
-                if has_kappa:
-                    ko = r["ours_overshoot_pct"]
-                    kp = r["paper_overshoot_pct"]
-                    cells += ["-" if math.isnan(ko) else f"{ko:.1f}", "-" if kp is None else f"{kp:g}"]
-            lines.append("| " + " | ".join(cells) + " |")
-        lines.append("")
-    failed = [r for r in records if r["status"] == "failed"]
-    if failed:
-        lines += ["## Failed runs", ""]
-        lines += [f"- Table {r['table']} {r['row']} {r['column']}: {r['reason']}" for r in failed]
-        lines.append("")
-    lines += ["## The paper's claims, checked on these results", ""]
-    for claim in check_claims(_lookup(rows), plant):
-        verdict = {True: "reproduced", False: "NOT reproduced", None: "not evaluated (results missing)"}[
-            claim.holds
-        ]
-        lines.append(f"- **{claim.statement}**: {verdict}. {claim.evidence}.")
-        if claim.holds is False and claim.explanation:
-            lines.append(f"  *Why:* {claim.explanation}")
-    lines += ["", "## Known deviations from the paper", ""]
-    lines += [f"- {d}" for d in KNOWN_DEVIATIONS]
+    header = (
+        "| robot | dist | ref | Tc [ms] | controller | status | ISE [rad² s] | max abs e [mrad] | "
+        "saturated [%] | median [µs] | p99 [µs] | fallbacks |"
+    )
+    lines += [header, "|---|---|---|---:|---|---|---:|---:|---:|---:|---:|---:|"]
+    order = sorted(rows.values(), key=lambda r: (r["robot"], r["dist"], r["ref"], r["Tc"], r["label"]))
+    for r in order:
+        status = r["status"] + (f" ({r['reason'][:60]})" if r["status"] == "failed" and r["reason"] else "")
+        ctl = r["label"].split(" | ")[0]
+        lines.append(
+            f"| {r['robot']} | {r['dist']} | {r['ref']} | {_fmt_num(r['Tc'] * 1e3, 'g')} | {ctl} | {status} | "
+            f"{_fmt_num(r['ise'], '.4g')} | {_fmt_num(r['max_abs_error'] * 1e3, '.2f')} | "
+            f"{_fmt_num(r['saturation_fraction'] * 100, '.1f')} | {_fmt_num(r['compute_us_median'], '.0f')} | "
+            f"{_fmt_num(r['compute_us_p99'], '.0f')} | {r['fallbacks']} |"
+        )
+    text = "\n".join(lines) + "\n"
+    peers = format_peers_markdown(peer_records(rows))
+    return text + ("\n" + peers if peers else "")
+
+
+def is_paper_grid(prov: Provenance | None) -> bool:
+    """Whether a results folder holds the paper grid (on either plant)."""
+    return prov is None or prov.grid in PAPER_PLANTS
+
+
+PEER_REFERENCE = {"casadi-ipopt": "mpc-no", "casadi-sqp": "mpc-no", "do-mpc": "mpc-no", "casadi-rti": "mpc-npln"}
+"""The controller of ours each peer is compared with: the converged peers solve MPC-NO's problem; the
+real-time iteration (one QP per sample) is compared with MPC-NPLn (one QP per sample too)."""
+PEER_TOLERANCE = {"mpc-no": 1e-3, "mpc-npln": 1e-2}
+"""Relative ISE agreement expected of a peer with ours (0.1 % for converged peers, 1 % for RTI)."""
+
+
+def peer_records(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """For every run of a peer: ours (the same scenario and options) and the relative ISE difference."""
+    from controllers.registry import entries
+
+    known = entries()
+    peers = {a for a, e in known.items() if "peer" in e.capabilities}
+
+    def key(r: dict[str, Any]) -> tuple:
+        cfg = json.loads(r["config"])
+        ctl = cfg["controller"]
+        return (json.dumps(cfg["scenario"], sort_keys=True), ctl.get("N"), ctl.get("Nu"), ctl.get("t_ref"), ctl.get("delay"))
+
+    ours = {(r["algo"], key(r)): r for r in rows.values() if r["algo"] in PEER_TOLERANCE}
+    out = []
+    for r in rows.values():
+        if r["algo"] not in peers:
+            continue
+        ref_algo = PEER_REFERENCE.get(r["algo"], "mpc-no")
+        mine = ours.get((ref_algo, key(r)))
+        ise, ise_ours = float(r["ise"]), (float(mine["ise"]) if mine else math.nan)
+        rel = (ise - ise_ours) / ise_ours if mine and ise_ours else math.nan
+        out.append(
+            {
+                "peer": r["algo"], "ours": ref_algo, "ref": r["ref"], "dist": r["dist"], "Nu": int(r["Nu"]),
+                "ise": ise, "ise_ours": ise_ours, "rel": rel, "status": r["status"],
+                "within": (abs(rel) <= PEER_TOLERANCE[ref_algo]) if not math.isnan(rel) else None,
+                "median_us": float(r["compute_us_median"]),
+                "median_us_ours": float(mine["compute_us_median"]) if mine else math.nan,
+            }
+        )
+    return sorted(out, key=lambda d: (d["ref"], d["dist"], d["Nu"], d["peer"]))
+
+
+def format_peers_markdown(records: list[dict[str, Any]]) -> str:
+    """The peers beside ours: ISE, relative difference, whether within the expected agreement, speed."""
+    if not records:
+        return ""
+    lines = [
+        "## Peers beside ours",
+        "",
+        "Converged peers (casadi-ipopt, casadi-sqp, do-mpc) against our MPC-NO, within 0.1 %; the real-time "
+        "iteration casadi-rti against our MPC-NPLn, within 1 %.",
+        "",
+        "| ref | dist | Nu | peer | ISE peer | ISE ours | ours | rel. diff | within | median µs peer | median µs ours |",
+        "|---|---|---:|---|---:|---:|---|---:|:-:|---:|---:|",
+    ]
+    for d in records:
+        within = {True: "yes", False: "NO", None: "-"}[d["within"]]
+        lines.append(
+            f"| {d['ref']} | {d['dist']} | {d['Nu']} | {d['peer']} | {d['ise']:.5g} | {d['ise_ours']:.5g} | "
+            f"{d['ours']} | {d['rel'] * 100:+.4f} % | {within} | {d['median_us']:.0f} | {d['median_us_ours']:.0f} |"
+        )
+    n_ok = sum(1 for d in records if d["within"])
+    lines += ["", f"{n_ok} of {len(records)} peer runs within the expected agreement.", ""]
     return "\n".join(lines) + "\n"
-
-
-def format_csv(rows: dict[str, dict[str, Any]], prov: Provenance | None = None) -> str:
-    """One CSV line per paper cell."""
-    records = cell_records(rows, plant_of(prov))
-    buf = io.StringIO()
-    fields = list(records[0])
-    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
-    w.writeheader()
-    for r in records:
-        w.writerow({k: ("" if v is None else v) for k, v in r.items()})
-    return buf.getvalue()

@@ -20,11 +20,11 @@ class Reference:
     """
 
     q: np.ndarray
-    """Joint position references [rad], (H+1, 2)."""
+    """Joint position references [rad], (H+1, n)."""
     qd: np.ndarray
-    """Joint velocity references [rad/s], (H+1, 2)."""
+    """Joint velocity references [rad/s], (H+1, n)."""
     qdd: np.ndarray
-    """Joint acceleration references [rad/s^2], (H+1, 2)."""
+    """Joint acceleration references [rad/s^2], (H+1, n)."""
 
 
 @dataclass(frozen=True)
@@ -44,11 +44,13 @@ class Diagnostics:
     t_opt_us: float = 0.0
     """Time spent on optimisation / the control law [us]."""
     predicted: np.ndarray | None = None
-    """Predicted outputs y(k+p|k), p = 1..N, for the applied solution [rad], (N, 2)."""
+    """Predicted outputs y(k+p|k), p = 1..N, for the applied solution [rad], (N, n)."""
     fallback: str | None = None
-    """Which fallback produced u, with the reason, or None."""
+    """Which fallback produced u, with the reason (or a note of what the solver had to do), or None."""
     cost: float = math.nan
     """Value of the controller's cost at the returned solution (MPC only)."""
+    degraded: bool = False
+    """True when u did not come from the controller's own law or first optimiser (a fallback or a hold)."""
 
 
 @dataclass(frozen=True)
@@ -56,7 +58,7 @@ class StepResult:
     """A controller's output at one sample."""
 
     u: np.ndarray
-    """Torque to apply, within limits [N m], (2,)."""
+    """Torque to apply, within limits [N m], (n,)."""
     diagnostics: Diagnostics
 
 
@@ -68,10 +70,10 @@ class Controller(Protocol):
     """How many future reference samples ``step`` needs (0 for CTC)."""
 
     def reset(self, x0: np.ndarray, u_prev: np.ndarray | None = None) -> None:
-        """Forget the past; the arm is at ``x0`` (4,) and the last torque was ``u_prev`` (2,)."""
+        """Forget the past; the arm is at ``x0`` (2n,) and the last torque was ``u_prev`` (n,)."""
 
     def step(self, x: np.ndarray, ref: Reference) -> StepResult:
-        """Measured state ``x(k)`` (4,) and the reference window -> torque and diagnostics."""
+        """Measured state ``x(k) = [q; qd]`` (2n,) and the reference window -> torque (n,) and diagnostics."""
 
 
 def check_config_keys(config_cls: type, values: dict[str, Any]) -> None:
@@ -82,21 +84,3 @@ def check_config_keys(config_cls: type, values: dict[str, Any]) -> None:
         raise ConfigError(
             f"{unknown[0]}: unknown option for {config_cls.__name__}; valid: {', '.join(sorted(names))}"
         )
-
-
-def pair(value: Any, field: str, positive: bool = True, allow_zero: bool = False) -> tuple[float, float]:
-    """A per-joint pair from a scalar or a 2-sequence, checked finite (and > 0 or >= 0)."""
-    if isinstance(value, (int, float)):
-        value = (value, value)
-    try:
-        a, b = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise ConfigError(
-            f"{field}: must be a number or two numbers (one per joint), got {value!r}"
-        ) from None
-    for v in (a, b):
-        bad = not math.isfinite(v) or (positive and (v < 0 if allow_zero else v <= 0))
-        if bad:
-            rng = ">= 0" if allow_zero else "> 0"
-            raise ConfigError(f"{field}: each value must be finite and {rng}, got {value!r}")
-    return (a, b)

@@ -23,7 +23,7 @@ Discrete-time conventions (period ``Tc``):
   j's integral keeps ``I_j(k) = I_j(k-1)``; the torque is then recomputed once and clipped.
 * Coulomb compensation uses the sign of the measured velocity with joint 1's asymmetry
   (``+fc1_pos`` for ``qd1 > 0``, ``-fc1_neg`` for ``qd1 < 0``, 0 at rest), as in
-  ``models.dynamics.coulomb_friction``. ``C`` has the physically consistent
+  ``models.eddm.analytic.coulomb_friction``. ``C`` has the physically consistent
   ``C21 = +p3 sin(q2) qd1`` (ASSUMPTIONS.md §5).
 
 Diagnostics: status 'ok' (or 'failed', with zero torque and a fallback reason, when the state
@@ -42,9 +42,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from controllers.base import Diagnostics, Reference, StepResult, check_config_keys, pair
+from controllers.base import Diagnostics, Reference, StepResult, check_config_keys
 from models.errors import ConfigError
-from models.params import NOMINAL, LumpedParams
+from models.fast import recorder, resolve_kernel
+from models.robot import RobotModel, as_robot, coulomb, coulomb_vector
+from models.validation import check_flag, check_float, joint_values, per_joint
 
 _sin = math.sin
 _cos = math.cos
@@ -52,57 +54,45 @@ _ACTIVE = ((), ("u_max[0]",), ("u_max[1]",), ("u_max[0]", "u_max[1]"))
 """``Diagnostics.active`` indexed by ``saturated_0 + 2 saturated_1``."""
 
 
-def _check_flag(value: Any, field: str) -> None:
-    if not isinstance(value, bool):
-        raise ConfigError(f"{field}: must be True or False, got {value!r}")
-
-
-def _check_deadband(value: Any) -> None:
-    ok = (
-        isinstance(value, (int, float))
-        and not isinstance(value, bool)
-        and math.isfinite(value)
-        and value >= 0
-    )
-    if not ok:
-        raise ConfigError(f"coulomb_deadband: must be a finite number >= 0 [rad/s], got {value!r}")
-
-
 def triple_pole_gains(
     alpha: Sequence[float],
-) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
     """PID gains ``(kp, kd, ki)`` placing one triple pole at ``-alpha_j`` per joint (§3.3).
 
-    ``alpha``: pole magnitude per joint [1/s], (2,). Returns ``kp = 3 alpha^2`` [1/s^2],
-    ``kd = 3 alpha`` [1/s], ``ki = alpha^3`` [1/s^3], each a per-joint pair, so that
+    ``alpha``: pole magnitude per joint [1/s], (n,). Returns ``kp = 3 alpha^2`` [1/s^2],
+    ``kd = 3 alpha`` [1/s], ``ki = alpha^3`` [1/s^3], each per joint, so that
     ``s^3 + kd s^2 + kp s + ki = (s + alpha)^3``.
     """
-    a1, a2 = (float(a) for a in alpha)
-    return (3.0 * a1 * a1, 3.0 * a2 * a2), (3.0 * a1, 3.0 * a2), (a1**3, a2**3)
+    a = [float(v) for v in alpha]
+    return tuple(3.0 * v * v for v in a), tuple(3.0 * v for v in a), tuple(v**3 for v in a)
 
 
 @dataclass(frozen=True)
 class CtcPidConfig:
     """Settings of CTC-PID (40); defaults are the paper's Table 3 tuning."""
 
-    alpha: tuple[float, float] = (18.0, 20.0)
-    """Triple closed-loop pole magnitude per joint, alpha_j > 0 [1/s]; a scalar sets both."""
+    alpha: tuple[float, ...] = (18.0, 20.0)
+    """Triple closed-loop pole magnitude per joint, alpha_j > 0 [1/s]; a scalar sets every joint."""
     coulomb_compensation: bool = True
     """Include the Coulomb part of F(qd) (35), signed by the measured velocity."""
     anti_windup: bool = False
     """Conditional integration: freeze a joint's integral while its torque is driven into saturation."""
     coulomb_deadband: float = 0.0
     """Coulomb compensation acts only where |qd_j| exceeds this [rad/s]; 0 is the paper's sgn(qd)."""
+    kernel: str = "auto"
+    """Implementation: 'python' (the readable reference path), 'compiled' (one numba kernel per sample for
+    the EDDM arm, the same numbers bit for bit) or 'auto' (compiled when numba is installed)."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "alpha", pair(self.alpha, "alpha"))
-        _check_flag(self.coulomb_compensation, "coulomb_compensation")
-        _check_flag(self.anti_windup, "anti_windup")
-        _check_deadband(self.coulomb_deadband)
-        object.__setattr__(self, "coulomb_deadband", float(self.coulomb_deadband))
+        object.__setattr__(self, "alpha", joint_values(self.alpha, "alpha", unit=" [1/s]"))
+        resolve_kernel(self.kernel)
+        check_flag("coulomb_compensation", self.coulomb_compensation)
+        check_flag("anti_windup", self.anti_windup)
+        deadband = check_float("coulomb_deadband", self.coulomb_deadband, 0.0, 1e3, unit=" [rad/s]")
+        object.__setattr__(self, "coulomb_deadband", deadband)
 
     @property
-    def gains(self) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+    def gains(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
         """``(kp, kd, ki)`` per joint from :func:`triple_pole_gains` [1/s^2], [1/s], [1/s^3]."""
         return triple_pole_gains(self.alpha)
 
@@ -121,8 +111,8 @@ class CtcPid2dofConfig(CtcPidConfig):
     settling time t_s = 0.5 s).
     """
 
-    alpha: tuple[float, float] = (16.0, 16.0)
-    """Triple closed-loop pole magnitude per joint, alpha_j > 0 [1/s]; a scalar sets both."""
+    alpha: tuple[float, ...] = (16.0, 16.0)
+    """Triple closed-loop pole magnitude per joint, alpha_j > 0 [1/s]; a scalar sets every joint."""
     t_f: float = 0.15
     """Time constant T_F of the prefilter 1/(T_F s + 1) on each joint's reference, T_F > 0 [s]."""
     feedforward: bool = True
@@ -131,11 +121,8 @@ class CtcPid2dofConfig(CtcPidConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _check_flag(self.feedforward, "feedforward")
-        t_f = self.t_f
-        if isinstance(t_f, bool) or not isinstance(t_f, (int, float)) or not (math.isfinite(t_f) and t_f > 0):
-            raise ConfigError(f"t_f: must be a finite number > 0 [s], got {t_f!r}")
-        object.__setattr__(self, "t_f", float(t_f))
+        check_flag("feedforward", self.feedforward)
+        object.__setattr__(self, "t_f", check_float("t_f", self.t_f, 0.0, 1e3, lo_open=True, unit=" [s]"))
 
 
 class SetpointPrefilter:
@@ -168,130 +155,193 @@ class SetpointPrefilter:
         self.Tc = float(Tc)
         self.a = math.exp(-self.Tc / self.t_f)
         """Pole of the discrete filter, exp(-Tc / T_F) (dimensionless)."""
-        self._r1 = 0.0
-        self._r2 = 0.0
+        self._r: list[float] = []
 
     @property
-    def state(self) -> tuple[float, float]:
-        """Filter state ``r_f`` for the next call of :meth:`step` [rad], (2,)."""
-        return (self._r1, self._r2)
+    def state(self) -> tuple[float, ...]:
+        """Filter state ``r_f`` for the next call of :meth:`step` [rad], (n,)."""
+        return tuple(self._r)
 
     def reset(self, r0: Sequence[float]) -> None:
-        """Start the filter at rest at ``r0`` [rad], (2,) (the arm's initial positions)."""
-        self._r1 = float(r0[0])
-        self._r2 = float(r0[1])
+        """Start the filter at rest at ``r0`` [rad], (n,) (the arm's initial positions)."""
+        self._r = [float(v) for v in r0]
 
-    def step(self, r1: float, r2: float) -> tuple[float, float, float, float, float, float]:
-        """Input ``r(k)`` [rad] -> ``(rf1, rf2, rdf1, rdf2, rddf1, rddf2)`` at k; advances the state.
+    def step(self, r: Sequence[float]) -> tuple[list[float], list[float], list[float]]:
+        """Input ``r(k)`` [rad] (n,) -> ``(r_f, rd_f, rdd_f)`` at k, each (n,); advances the state.
 
         Units: positions [rad], velocities [rad/s], accelerations [rad/s^2].
         """
-        f1 = self._r1
-        f2 = self._r2
+        f = self._r
         inv_t = 1.0 / self.t_f
-        rd1 = (r1 - f1) * inv_t
-        rd2 = (r2 - f2) * inv_t
         a = self.a
-        self._r1 = a * f1 + (1.0 - a) * r1
-        self._r2 = a * f2 + (1.0 - a) * r2
-        return f1, f2, rd1, rd2, -rd1 * inv_t, -rd2 * inv_t
+        if len(f) == 2:  # the EDDM's hot path, the same arithmetic in scalars
+            f1, f2 = f
+            r1, r2 = r
+            rd1 = (r1 - f1) * inv_t
+            rd2 = (r2 - f2) * inv_t
+            self._r = [a * f1 + (1.0 - a) * r1, a * f2 + (1.0 - a) * r2]
+            return f, [rd1, rd2], [-rd1 * inv_t, -rd2 * inv_t]
+        rd = [(rj - fj) * inv_t for rj, fj in zip(r, f, strict=True)]
+        self._r = [a * fj + (1.0 - a) * rj for rj, fj in zip(r, f, strict=True)]
+        return f, rd, [-v * inv_t for v in rd]
+
+
+def _reference_eddm(robot: RobotModel) -> bool:
+    """Whether ``robot`` is the EDDM's analytic model with its reference methods (the compiled law's twin)."""
+    from models.eddm.analytic import EddmAnalytic, reference_unmodified
+
+    return type(robot) is EddmAnalytic and reference_unmodified()
+
+
+class _ArrayPrefilter(SetpointPrefilter):
+    """SetpointPrefilter whose state lives in an array (2,) that the compiled CTC-PID2dof kernel advances."""
+
+    def __init__(self, t_f: float, Tc: float, buf: np.ndarray) -> None:
+        self.buf = buf
+        super().__init__(t_f, Tc)
+
+    @property
+    def _r(self) -> list[float]:
+        return self.buf.tolist()
+
+    @_r.setter
+    def _r(self, values: Sequence[float]) -> None:
+        if len(values):
+            self.buf[:] = values
 
 
 class _CtcPidLaw:
-    """The law (40) with PID state, shared by CTC-PID and CTC-PID2dof."""
+    """The law (40) with PID state, shared by CTC-PID and CTC-PID2dof, over any RobotModel.
+
+    For the EDDM model (which offers scalar ``ctc_terms``) the law runs in scalar arithmetic;
+    for any other arm it runs on NumPy vectors of n joints. Both are the same equations.
+    """
 
     horizon: int = 0
 
-    def __init__(self, config: CtcPidConfig | CtcPid2dofConfig, Tc: float, params: LumpedParams) -> None:
+    def __init__(self, config: CtcPidConfig | CtcPid2dofConfig, Tc: float, robot: RobotModel) -> None:
+        robot = as_robot(robot)
         if not (isinstance(Tc, (int, float)) and math.isfinite(Tc) and Tc > 0.0):
             raise ConfigError(f"Tc: must be a finite number > 0 [s], got {Tc!r}")
+        if not isinstance(robot, RobotModel):
+            raise ConfigError(f"robot: must be a models.robot.RobotModel, got {type(robot).__name__}")
         self.config = config
         self.Tc = float(Tc)
-        self.params = params
+        self.robot = robot
+        self.n = n = robot.n
         self.horizon = 0
-        kp, kd, ki = config.gains
+        alpha = per_joint(config.alpha, n, "alpha")
+        kp, kd, ki = triple_pole_gains(alpha)
         self.kp = kp
-        """Proportional gains 3 alpha^2 [1/s^2], (2,)."""
+        """Proportional gains 3 alpha^2 [1/s^2], (n,)."""
         self.kd = kd
-        """Derivative gains 3 alpha [1/s], (2,)."""
+        """Derivative gains 3 alpha [1/s], (n,)."""
         self.ki = ki
-        """Integral gains alpha^3 [1/s^3], (2,)."""
-        p = params
+        """Integral gains alpha^3 [1/s^3], (n,)."""
         fc = config.coulomb_compensation
-        # Constants of the hot path, unpacked once.
-        self._c = (
-            p.p1,
-            p.p2,
-            p.p3,
-            p.p4,
-            p.p5,
-            p.fv1,
-            p.fv2,
-            p.fc1_pos if fc else 0.0,
-            p.fc1_neg if fc else 0.0,
-            p.fc2 if fc else 0.0,
-            p.u_max[0],
-            p.u_max[1],
-            kp[0],
-            kp[1],
-            kd[0],
-            kd[1],
-            ki[0],
-            ki[1],
-            self.Tc,
-        )
+        self._fc_pos = tuple(float(v) if fc else 0.0 for v in robot.fc_pos)
+        self._fc_neg = tuple(float(v) if fc else 0.0 for v in robot.fc_neg)
+        self._umax = tuple(float(v) for v in robot.u_max)
         self._anti_windup = config.anti_windup
         self._deadband = config.coulomb_deadband
-        self._i1 = 0.0
-        self._i2 = 0.0
+        self._scalar = n == 2 and hasattr(robot, "ctc_terms")
+        if self._scalar:  # constants of the two-joint hot path, unpacked once per step
+            self._terms = robot.ctc_terms
+            self._c2 = (*kp, *kd, *ki, *self._umax, self.Tc, self._deadband,
+                        self._fc_pos[0], self._fc_neg[0], self._fc_pos[1], self._fc_neg[1])
+        self._I = [0.0] * n
+        self._kp_a, self._kd_a, self._ki_a = np.array(kp), np.array(kd), np.array(ki)
+        self._umax_a = np.array(self._umax)
+        self.kernel = resolve_kernel(config.kernel)
+        """'python' (the readable reference path) or 'compiled' (models.fast.ctc; EDDM only, else
+        'python')."""
+        self._fast = None
+        self._kernel = None
+        if self.kernel == "compiled" and self._scalar and _reference_eddm(robot):
+            from models.fast import ctc as fast_ctc
+            from models.fast.eddm import params_array
+
+            pf = getattr(config, "t_f", None)
+            a = math.exp(-self.Tc / pf) if pf else 0.0
+            self._C = fast_ctc.constants(
+                params_array(robot.params), kp, kd, ki, self._umax, self.Tc, self._deadband, self._fc_pos,
+                self._fc_neg, self._anti_windup, a, pf or 1.0, getattr(config, "feedforward", True),
+            )  # fmt: skip
+            self._fast = fast_ctc
+            self._kernel = fast_ctc.ctc2dof_step if hasattr(config, "t_f") else fast_ctc.ctc_step
+            self._S = np.zeros(6)
+            """The kernel's state: the integral (2,), the torque (2,), the prefilter's state (2,)."""
+            self._uv = self._S[2:4]
+        else:
+            self.kernel = "python"
 
     @property
-    def integral(self) -> tuple[float, float]:
-        """Integral of the error ``I(k)`` used at the last step [rad s], (2,)."""
-        return (self._i1, self._i2)
+    def integral(self) -> tuple[float, ...]:
+        """Integral of the error ``I(k)`` used at the last step [rad s], (n,)."""
+        return tuple(self._S[:2].tolist()) if self._fast is not None else tuple(self._I)
 
     def _reset_pid(self) -> None:
-        self._i1 = 0.0
-        self._i2 = 0.0
+        self._I = [0.0] * self.n
+        if self._fast is not None:
+            self._S[:2] = 0.0
 
-    def _law(
-        self,
-        t0: float,
-        q1: float,
-        q2: float,
-        w1: float,
-        w2: float,
-        r1: float,
-        r2: float,
-        rd1: float,
-        rd2: float,
-        rdd1: float,
-        rdd2: float,
-    ) -> StepResult:
+    def _failed(self, t0: float) -> StepResult:
+        return StepResult(
+            u=np.zeros(self.n),
+            diagnostics=Diagnostics(
+                status="failed",
+                t_opt_us=(perf_counter() - t0) * 1e6,
+                fallback="non-finite torque (state or reference not finite): zero torque, PID state kept",
+                degraded=True,
+            ),
+        )
+
+    def _law(self, t0: float, x: list[float], r: list[float], rd: list[float], rdd: list[float]) -> StepResult:
         """Eq. (40) for the measured state and the reference at k; ``t0`` is the step's start time [s]."""
-        p1, p2, p3, p4, p5, fv1, fv2, fc1p, fc1n, fc2, um1, um2, kp1, kp2, kd1, kd2, ki1, ki2, T = self._c
-        s2 = _sin(q2)
-        c2 = _cos(q2)
-        s12 = _sin(q1 + q2)
-        h = p3 * s2
-        m11 = p1 + 2.0 * p3 * c2
-        m12 = p2 + p3 * c2
-        # n = C(q, qd) qd + F(qd) + g(q), with C21 = +p3 sin(q2) qd1.
-        n1 = -h * (2.0 * w1 + w2) * w2 + fv1 * w1 + p4 * _sin(q1) + p5 * s12
-        n2 = h * w1 * w1 + fv2 * w2 + p5 * s12
-        db = self._deadband
-        if w1 > db:
-            n1 += fc1p
-        elif w1 < -db:
-            n1 -= fc1n
-        if w2 > db:
-            n2 += fc2
-        elif w2 < -db:
-            n2 -= fc2
+        if self._scalar:
+            return self._law2(t0, x, r, rd, rdd)
+        n = self.n
+        robot = self.robot
+        xa = np.asarray(x, dtype=float)
+        q, qd = xa[:n], xa[n:]
+        M = robot.mass_matrix(q)
+        # nvec = C(q, qd) qd + F(qd) + g(q), Coulomb signed by the measured velocity.
+        nvec = robot.bias(q, qd) + robot.fv * qd
+        nvec = nvec + coulomb_vector(qd, np.array(self._fc_pos), np.array(self._fc_neg), self._deadband)
+        e = np.asarray(r, dtype=float) - q
+        I_old = np.array(self._I)
+        I_new = I_old + self.Tc * e
+        pd = np.asarray(rdd, dtype=float) + self._kp_a * e + self._kd_a * (np.asarray(rd, dtype=float) - qd)
+        v = pd + self._ki_a * I_new
+        u = M @ v + nvec
+        umax = self._umax_a
+        if self._anti_windup:
+            hold = ((u > umax) & (e > 0.0)) | ((u < -umax) & (e < 0.0))
+            if hold.any():
+                I_new = np.where(hold, I_old, I_new)
+                v = pd + self._ki_a * I_new
+                u = M @ v + nvec
+        if not np.all(np.isfinite(u)):
+            return self._failed(t0)
+        self._I = I_new.tolist()
+        sat = np.abs(u) > umax
+        u = np.clip(u, -umax, umax)
+        active = tuple(f"u_max[{j}]" for j in range(n) if sat[j])
+        return StepResult(u=u, diagnostics=Diagnostics(active=active, t_opt_us=(perf_counter() - t0) * 1e6))
+
+    def _law2(self, t0: float, x: list[float], r: list[float], rd: list[float], rdd: list[float]) -> StepResult:
+        """The two-joint law in scalar arithmetic (the EDDM's hot path)."""
+        q1, q2, w1, w2 = x
+        r1, r2 = r
+        rd1, rd2 = rd
+        rdd1, rdd2 = rdd
+        kp1, kp2, kd1, kd2, ki1, ki2, um1, um2, T, db, fcp1, fcn1, fcp2, fcn2 = self._c2
+        m11, m12, m22, n1, n2 = self._terms(q1, q2, w1, w2)
+        n1 += coulomb(w1, fcp1, fcn1, db)
+        n2 += coulomb(w2, fcp2, fcn2, db)
         e1 = r1 - q1
         e2 = r2 - q2
-        i1_old = self._i1
-        i2_old = self._i2
+        i1_old, i2_old = self._I
         i1 = i1_old + T * e1
         i2 = i2_old + T * e2
         pd1 = rdd1 + kp1 * e1 + kd1 * (rd1 - w1)
@@ -299,7 +349,7 @@ class _CtcPidLaw:
         v1 = pd1 + ki1 * i1
         v2 = pd2 + ki2 * i2
         u1 = m11 * v1 + m12 * v2 + n1
-        u2 = m12 * v1 + p2 * v2 + n2
+        u2 = m12 * v1 + m22 * v2 + n2
         if self._anti_windup:
             hold1 = (u1 > um1 and e1 > 0.0) or (u1 < -um1 and e1 < 0.0)
             hold2 = (u2 > um2 and e2 > 0.0) or (u2 < -um2 and e2 < 0.0)
@@ -311,18 +361,10 @@ class _CtcPidLaw:
                     i2 = i2_old
                     v2 = pd2 + ki2 * i2
                 u1 = m11 * v1 + m12 * v2 + n1
-                u2 = m12 * v1 + p2 * v2 + n2
+                u2 = m12 * v1 + m22 * v2 + n2
         if not (math.isfinite(u1) and math.isfinite(u2)):
-            return StepResult(
-                u=np.zeros(2),
-                diagnostics=Diagnostics(
-                    status="failed",
-                    t_opt_us=(perf_counter() - t0) * 1e6,
-                    fallback="non-finite torque (state or reference not finite): zero torque, PID state kept",
-                ),
-            )
-        self._i1 = i1
-        self._i2 = i2
+            return self._failed(t0)
+        self._I = [i1, i2]
         sat = 0
         if u1 > um1:
             u1 = um1
@@ -336,15 +378,28 @@ class _CtcPidLaw:
         elif u2 < -um2:
             u2 = -um2
             sat += 2
-        u = np.array((u1, u2))
         return StepResult(
-            u=u,
+            u=np.array((u1, u2)),
             diagnostics=Diagnostics(active=_ACTIVE[sat], t_opt_us=(perf_counter() - t0) * 1e6),
         )
 
 
 def _state(x: Any) -> list[float]:
     return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
+
+
+_F64 = np.dtype(np.float64)
+_make_diagnostics = recorder(Diagnostics)
+_make_result = recorder(StepResult)
+
+
+_NAN = math.nan
+_ND = np.ndarray
+
+
+def _arr(a: Any) -> np.ndarray:
+    """``a`` as an array for a kernel (numba specialises on other dtypes or layouts itself)."""
+    return a if type(a) is np.ndarray else np.asarray(a, dtype=float)
 
 
 class CtcPid(_CtcPidLaw):
@@ -357,30 +412,40 @@ class CtcPid(_CtcPidLaw):
     ----------
     config : tuning and options.
     Tc : sampling period > 0 [s]; the integral's rectangle width.
-    params : the controller's model (normally NOMINAL, also under the P1 disturbance).
+    robot : the controller's model (normally the nominal one, also under a parametric change).
     """
 
     name: ClassVar[str] = "ctc-pid"
 
     def __init__(
-        self, config: CtcPidConfig = CtcPidConfig(), Tc: float = 0.005, params: LumpedParams = NOMINAL
+        self, config: CtcPidConfig | None = None, Tc: float = 0.005, robot: RobotModel | None = None
     ) -> None:
+        config = CtcPidConfig() if config is None else config
         if type(config) is not CtcPidConfig:
             raise ConfigError(f"config: must be a CtcPidConfig, got {type(config).__name__}")
-        super().__init__(config, Tc, params)
+        super().__init__(config, Tc, robot)
 
     def reset(self, x0: np.ndarray, u_prev: np.ndarray | None = None) -> None:
-        """Zero the integral; ``x0`` (4,) and ``u_prev`` (2,) are not needed by this law."""
+        """Zero the integral; ``x0`` (2n,) and ``u_prev`` (n,) are not needed by this law."""
         self._reset_pid()
 
     def step(self, x: np.ndarray, ref: Reference) -> StepResult:
-        """Measured ``x(k) = [q1, q2, qd1, qd2]`` (4,) and the reference at k -> clipped torque [N m]."""
+        """Measured ``x(k) = [q; qd]`` (2n,) and the reference at k -> clipped torque [N m] (n,)."""
         t0 = perf_counter()
-        q1, q2, w1, w2 = _state(x)
-        r1, r2 = ref.q[0].tolist()
-        rd1, rd2 = ref.qd[0].tolist()
-        rdd1, rdd2 = ref.qdd[0].tolist()
-        return self._law(t0, q1, q2, w1, w2, r1, r2, rd1, rd2, rdd1, rdd2)
+        kernel = self._kernel
+        if kernel is not None:
+            q, qd, qdd = ref.q, ref.qd, ref.qdd
+            if type(x) is not _ND or type(q) is not _ND or type(qd) is not _ND or type(qdd) is not _ND:
+                x, q, qd, qdd = _arr(x), _arr(q), _arr(qd), _arr(qdd)
+            sat = kernel(self._C, self._S, x, q, qd, qdd)
+            if sat < 0:
+                return self._failed(t0)
+            return _make_result(self._uv.copy(), _make_diagnostics(
+                "ok", 0, _ACTIVE[sat], 0.0, 0.0, (perf_counter() - t0) * 1e6, None, None, _NAN, False
+            ))  # fmt: skip
+        if self._scalar:
+            return self._law2(t0, _state(x), ref.q[0].tolist(), ref.qd[0].tolist(), ref.qdd[0].tolist())
+        return self._law(t0, _state(x), ref.q[0].tolist(), ref.qd[0].tolist(), ref.qdd[0].tolist())
 
 
 class CtcPid2dof(_CtcPidLaw):
@@ -396,35 +461,47 @@ class CtcPid2dof(_CtcPidLaw):
     ----------
     config : tuning, options and T_F.
     Tc : sampling period > 0 [s]; the integral's rectangle width and the filter's step.
-    params : the controller's model (normally NOMINAL, also under the P1 disturbance).
+    robot : the controller's model (normally the nominal one, also under a parametric change).
     """
 
     name: ClassVar[str] = "ctc-pid2dof"
 
     def __init__(
-        self,
-        config: CtcPid2dofConfig = CtcPid2dofConfig(),
-        Tc: float = 0.005,
-        params: LumpedParams = NOMINAL,
+        self, config: CtcPid2dofConfig | None = None, Tc: float = 0.005, robot: RobotModel | None = None
     ) -> None:
+        config = CtcPid2dofConfig() if config is None else config
         if not isinstance(config, CtcPid2dofConfig):
             raise ConfigError(f"config: must be a CtcPid2dofConfig, got {type(config).__name__}")
-        super().__init__(config, Tc, params)
-        self.prefilter = SetpointPrefilter(config.t_f, self.Tc)
+        super().__init__(config, Tc, robot)
+        if self._fast is None:
+            self.prefilter = SetpointPrefilter(config.t_f, self.Tc)
+        else:
+            self.prefilter = _ArrayPrefilter(config.t_f, self.Tc, self._S[4:6])
         self._feedforward = config.feedforward
         """The reference prefilter; its state is the filtered reference r_f [rad]."""
 
     def reset(self, x0: np.ndarray, u_prev: np.ndarray | None = None) -> None:
-        """Zero the integral and start the prefilter at rest at ``x0[:2]`` [rad]; ``u_prev`` is unused."""
+        """Zero the integral and start the prefilter at rest at ``x0[:n]`` [rad]; ``u_prev`` is unused."""
         self._reset_pid()
-        self.prefilter.reset(x0[:2])
+        self.prefilter.reset(list(x0[: self.n]))
 
     def step(self, x: np.ndarray, ref: Reference) -> StepResult:
-        """Measured ``x(k)`` (4,) and ``q_ref(k)`` (row 0) -> clipped torque [N m]; advances the filter."""
+        """Measured ``x(k)`` (2n,) and ``q_ref(k)`` (row 0) -> clipped torque [N m]; advances the filter."""
         t0 = perf_counter()
-        q1, q2, w1, w2 = _state(x)
-        r1, r2 = ref.q[0].tolist()
-        f1, f2, fd1, fd2, fdd1, fdd2 = self.prefilter.step(r1, r2)
+        kernel = self._kernel
+        if kernel is not None:
+            q = ref.q
+            if type(x) is not _ND or type(q) is not _ND:
+                x, q = _arr(x), _arr(q)
+            sat = kernel(self._C, self._S, x, q)
+            if sat < 0:
+                return self._failed(t0)
+            return _make_result(self._uv.copy(), _make_diagnostics(
+                "ok", 0, _ACTIVE[sat], 0.0, 0.0, (perf_counter() - t0) * 1e6, None, None, _NAN, False
+            ))  # fmt: skip
+        f, fd, fdd = self.prefilter.step(ref.q[0].tolist())
         if not self._feedforward:
-            fd1 = fd2 = fdd1 = fdd2 = 0.0
-        return self._law(t0, q1, q2, w1, w2, f1, f2, fd1, fd2, fdd1, fdd2)
+            fd = fdd = [0.0] * self.n
+        if self._scalar:
+            return self._law2(t0, _state(x), f, fd, fdd)
+        return self._law(t0, _state(x), f, fd, fdd)

@@ -21,6 +21,12 @@ from models.errors import ConfigError
 
 PROXSUITE = "proxsuite"
 """The name of the built-in proxsuite dense backend (distinct from qpsolvers' 'proxqp')."""
+DAQP = "daqp"
+"""DAQP called directly (its Python module), not through qpsolvers: the same solver, less overhead."""
+GOLDFARB_IDNANI = "goldfarb-idnani"
+"""The compiled dual active-set solver of :mod:`models.fast.qp` (needs numba; exact on its active set)."""
+DAQP_INF = 1e30
+"""DAQP's infinity: bounds at or beyond it are inactive."""
 RETRY_EPS_ABS = 1e-9
 """Tolerance of ProxsuiteDense's one cold retry after an unsolved warm-started attempt."""
 MAX_ITER_IN = 20
@@ -28,12 +34,19 @@ MAX_ITER_IN = 20
 
 
 def installed_solvers() -> tuple[str, ...]:
-    """Names accepted as ``MpcConfig.solver``: 'proxsuite' plus qpsolvers' available solvers."""
+    """Names accepted as ``MpcConfig.solver``: 'proxsuite', 'goldfarb-idnani' (with numba), plus qpsolvers'
+    solvers.
+
+    'daqp' (when installed) is called directly, not through qpsolvers.
+    """
+    from models.fast import AVAILABLE
+
+    own = (PROXSUITE, GOLDFARB_IDNANI) if AVAILABLE else (PROXSUITE,)
     try:
         import qpsolvers
     except ImportError:  # pragma: no cover - qpsolvers is a declared dependency
-        return (PROXSUITE,)
-    return (PROXSUITE, *sorted(qpsolvers.available_solvers))
+        return own
+    return (*own, *sorted(qpsolvers.available_solvers))
 
 
 def check_solver(name: str) -> None:
@@ -66,6 +79,7 @@ def polish(
     ``z`` (general rows first, then the box, as ProxQP orders them; z > 0 at an upper, z < 0 at a
     lower bound) gives a point that depends only on the problem and that set: runs are then
     bit-for-bit repeatable. The polished point is kept only if it stays within POLISH_TOL of ``x``.
+    Rows whose multiplier points at an infinite bound are left out of the set.
     """
     n, n_in = len(x), len(l)
     act = np.flatnonzero(z[: n_in + n])
@@ -84,8 +98,11 @@ def polish(
                 np.where(z[n_in + rows_b] > 0, ub[rows_b], lb[rows_b]),
             ]
         )
-        if not np.isfinite(b).all():
-            return x
+        finite = np.isfinite(b)
+        if not finite.all():
+            # A multiplier that points at an infinite bound is noise on a row that cannot be active
+            # (a degenerate, near-zero-width band): the row is left out of the active set.
+            A, b = A[finite], b[finite]
         m = len(b)
         K = np.zeros((n + m, n + m))
         K[:n, :n] = H
@@ -131,10 +148,22 @@ class ProxsuiteDense:
 
     name = PROXSUITE
 
-    def __init__(self, n: int, n_in: int, eps_abs: float = 1e-11, max_iter: int = 50) -> None:
+    def __init__(
+        self, n: int, n_in: int, eps_abs: float = 1e-11, max_iter: int = 50, compiled: bool = False
+    ) -> None:
         from proxsuite import proxqp
 
         self._proxqp = proxqp
+        self._fq = None
+        if compiled:  # the scaling and the polish as kernels (models.fast.qp), into buffers kept here
+            from models.fast import qp as fq
+
+            self._fq = fq
+            self._buf = (
+                np.empty(n), np.empty((n, n)), np.empty(n), np.empty((n_in, n)), np.empty(n), np.empty(n)
+            )
+            self._K = np.empty((2 * n + n_in, 2 * n + n_in))
+            self._rhs = np.empty(2 * n + n_in)
         self.n, self.n_in = n, n_in
         self._eps_abs, self._max_iter = eps_abs, max_iter
         self._solved = proxqp.QPSolverOutput.PROXQP_SOLVED
@@ -167,6 +196,17 @@ class ProxsuiteDense:
         s.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
         return qp
 
+    def _polish(self, H, g, C, l, u, lb, ub, x, z):  # noqa: ANN001, ANN202
+        """:func:`polish` with the KKT system built by a kernel (the same numbers: numpy does the solve)."""
+        m = self._fq.polish_system(H, g, C, l, u, lb, ub, z, self._K, self._rhs)
+        if m < 0:
+            return x
+        try:
+            xp = np.linalg.solve(self._K[:m, :m], self._rhs[:m])[: len(x)]
+        except np.linalg.LinAlgError:
+            return x
+        return xp if np.abs(xp - x).max() <= POLISH_TOL else x
+
     def reset(self) -> None:
         """Forget the warm start (a fresh problem object: init() alone keeps the previous result)."""
         self._qp = self._allocate(self._eps_abs, self._max_iter)
@@ -189,12 +229,17 @@ class ProxsuiteDense:
         cold start at the looser ``RETRY_EPS_ABS``, then by daqp (an exact active-set method) if it
         is installed; the answer's ``note`` says so. Otherwise a QpSolveError is raised.
         """
-        d = 1.0 / np.sqrt(np.diagonal(H))
-        Hs = H * d[:, None] * d
-        gs = g * d
-        Cs = C * d
-        lbs = lb / d
-        ubs = ub / d
+        fq = self._fq
+        if fq is None:
+            d = 1.0 / np.sqrt(np.diagonal(H))
+            Hs = H * d[:, None] * d
+            gs = g * d
+            Cs = C * d
+            lbs = lb / d
+            ubs = ub / d
+        else:
+            d, Hs, gs, Cs, lbs, ubs = self._buf
+            fq.scale(H, g, C, lb, ub, d, Hs, gs, Cs, lbs, ubs)
         qp = self._qp
         if self._initialised:
             qp.update(H=Hs, g=gs, C=Cs, l=l, u=u, l_box=lbs, u_box=ubs)
@@ -209,7 +254,10 @@ class ProxsuiteDense:
         info = qp.results.info
         status = info.status
         if status == self._solved:
-            xs = polish(Hs, gs, Cs, l, u, lbs, ubs, qp.results.x, qp.results.z)
+            if fq is None:
+                xs = polish(Hs, gs, Cs, l, u, lbs, ubs, qp.results.x, qp.results.z)
+            else:
+                xs = self._polish(Hs, gs, Cs, l, u, lbs, ubs, qp.results.x, qp.results.z)
             x = xs * d
             if np.isfinite(x).all():
                 return QpSolution(x, status.name, int(info.iter))
@@ -222,8 +270,15 @@ class ProxsuiteDense:
         retry.init(Hs, gs, None, None, Cs, l, u, lbs, ubs)
         retry.solve()
         rinfo = retry.results.info
-        x = retry.results.x * d
         iters = int(info.iter + rinfo.iter)
+        if rinfo.status == self._solved:
+            # Polished like a first solve: at the looser tolerance the answer can sit 1e-9 outside a
+            # bound, which the exact solution on its active set does not (nor varies between processes).
+            rx, rz = retry.results.x, retry.results.z
+            xs = polish(Hs, gs, Cs, l, u, lbs, ubs, rx, rz) if fq is None else self._polish(Hs, gs, Cs, l, u, lbs, ubs, rx, rz)
+            x = xs * d
+        else:
+            x = retry.results.x * d
         if rinfo.status == self._solved and np.isfinite(x).all():
             return QpSolution(x, rinfo.status.name, iters, f"{first}; solved again at eps {RETRY_EPS_ABS:g}")
         second = f"{first}, then {rinfo.status.name} at eps {RETRY_EPS_ABS:g}"
@@ -271,6 +326,13 @@ class QpsolversBackend:
         """Solve the scaled problem with the named qpsolvers backend."""
         d = 1.0 / np.sqrt(np.diagonal(H))
         Hs = H * d[:, None] * d
+        return self._solve_scaled(H, g, C, l, u, lb, ub, d, Hs)
+
+    def _solve_scaled(
+        self, H: np.ndarray, g: np.ndarray, C: np.ndarray, l: np.ndarray, u: np.ndarray, lb: np.ndarray,
+        ub: np.ndarray, d: np.ndarray, Hs: np.ndarray,
+    ) -> QpSolution:  # fmt: skip
+        """The solve proper, given the scaling ``d`` and the scaled Hessian ``Hs``."""
         # Box bounds become rows too (not every backend takes infinite lb/ub).
         rows = np.vstack([C * d, np.diag(d)])
         lower = np.concatenate([l, lb])
@@ -292,11 +354,102 @@ class QpsolversBackend:
         return QpSolution(x, "found", 0)
 
 
-def make_backend(name: str, n: int, n_in: int, eps_abs: float = 1e-11) -> ProxsuiteDense | QpsolversBackend:
-    """The backend called ``name`` for a problem with ``n`` variables and ``n_in`` rows of C."""
+class DaqpDirect(QpsolversBackend):
+    """DAQP (a dual active-set solver) called through its own Python module, not through qpsolvers.
+
+    A :class:`QpsolversBackend` whose solve proper is one ``daqp.solve`` call: the box bounds go
+    first (DAQP's simple bounds, in the scaled variables), then the two-sided rows of C, infinite
+    bounds as DAQP_INF; ``primal_tol`` is 1e-12 (DAQP's default 1e-6 left MPC output limits 2e-7
+    rad off). The same solver as qpsolvers' 'daqp', without its conversions (about 20 us less).
+    """
+
+    def __init__(self, n: int, n_in: int) -> None:
+        import daqp
+
+        super().__init__(DAQP)
+        self._daqp = daqp
+        self.n, self.n_in = n, n_in
+        self._upper = np.empty(n + n_in)
+        self._lower = np.empty(n + n_in)
+        self._sense = np.zeros(n + n_in, dtype=np.intc)
+
+    def _solve_scaled(
+        self, H: np.ndarray, g: np.ndarray, C: np.ndarray, l: np.ndarray, u: np.ndarray, lb: np.ndarray,
+        ub: np.ndarray, d: np.ndarray, Hs: np.ndarray,
+    ) -> QpSolution:  # fmt: skip
+        """One ``daqp.solve`` call on the scaled problem."""
+        n = self.n
+        upper, lower = self._upper, self._lower
+        np.minimum(ub / d, DAQP_INF, out=upper[:n])
+        np.maximum(lb / d, -DAQP_INF, out=lower[:n])
+        np.minimum(u, DAQP_INF, out=upper[n:])
+        np.maximum(l, -DAQP_INF, out=lower[n:])
+        gs = g * d
+        Cs = C * d
+        if not (np.isfinite(Hs).all() and np.isfinite(gs).all() and np.isfinite(Cs).all()):
+            raise QpSolveError("daqp: non-finite QP data")
+        try:
+            x, _, exitflag, info = self._daqp.solve(Hs, gs, Cs, upper, lower, self._sense, primal_tol=1e-12)
+        except Exception as exc:  # a backend error is a failed solve, handled by the fallback
+            raise QpSolveError(f"daqp: {type(exc).__name__}: {exc}") from exc
+        if exitflag < 1:
+            raise QpSolveError(f"daqp: exit flag {exitflag} (no solution)")
+        x = np.asarray(x, dtype=float) * d
+        if not np.isfinite(x).all():
+            raise QpSolveError("daqp: non-finite solution")
+        return QpSolution(x, "solved", int(info.get("iterations", 0)))
+
+
+class GoldfarbIdnani:
+    """The compiled Goldfarb-Idnani dual active-set solver (:func:`models.fast.qp.gi_solve`), as a backend.
+
+    Exact on its final active set (recomputed from scratch), so its answers depend only on the
+    problem; strictly convex problems only (H > 0), as every MPC QP here is.
+    """
+
+    name = GOLDFARB_IDNANI
+
+    def __init__(self, n: int, n_in: int) -> None:
+        from models.fast import qp as fq
+
+        self._fq = fq
+        self.n, self.n_in = n, n_in
+
+    def reset(self) -> None:
+        """Nothing is kept between calls (a cold start from the unconstrained minimum is exact and cheap)."""
+
+    def solve(
+        self,
+        H: np.ndarray,
+        g: np.ndarray,
+        C: np.ndarray,
+        l: np.ndarray,
+        u: np.ndarray,
+        lb: np.ndarray,
+        ub: np.ndarray,
+    ) -> QpSolution:
+        """Solve with one kernel call."""
+        x = np.empty(self.n)
+        status, iters = self._fq.gi_solve(H, g, C, l, u, lb, ub, x)
+        if status != self._fq.GI_OK:
+            raise QpSolveError(f"{GOLDFARB_IDNANI}: {self._fq.GI_STATUS[status]}")
+        return QpSolution(x, "solved", int(iters))
+
+
+def make_backend(
+    name: str, n: int, n_in: int, eps_abs: float = 1e-11, compiled: bool = False
+) -> ProxsuiteDense | DaqpDirect | GoldfarbIdnani | QpsolversBackend:
+    """The backend called ``name`` for a problem with ``n`` variables and ``n_in`` rows of C.
+
+    ``compiled``: run the proxsuite backend's scaling and polish system as kernels (the same numbers).
+    """
     check_solver(name)
     if not (math.isfinite(eps_abs) and eps_abs > 0.0):
         raise ConfigError(f"qp_eps_abs: must be a finite number > 0, got {eps_abs!r}")
     if name == PROXSUITE:
-        return ProxsuiteDense(n, n_in, eps_abs)
+        return ProxsuiteDense(n, n_in, eps_abs, compiled=compiled)
+    if name == DAQP:
+        return DaqpDirect(n, n_in)
+    if name == GOLDFARB_IDNANI:
+        return GoldfarbIdnani(n, n_in)
     return QpsolversBackend(name, eps_abs)

@@ -1,81 +1,230 @@
-"""Name -> controller class registry, the one place that knows every algorithm."""
+"""Name -> controller entry registry: the one place that knows every algorithm, the paper's and users'.
+
+An :class:`Entry` holds a factory, its config class, the per-scenario defaults and capability
+tags, so the harness never branches on an algorithm's name. The paper's five controllers are
+built in; others come from :func:`register` (in-process), or from the entry-point group
+``eddm_bench.controllers`` (each entry point names a callable returning an :class:`Entry` or a
+list of them, or a module that calls :func:`register` on import), which sweep worker processes
+load too.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import metadata
 from typing import Any
 
 from controllers.base import Controller
 from models.errors import ConfigError
-from models.params import NOMINAL, LumpedParams
+from models.robot import RobotModel
+
+ENTRY_POINT_GROUP = "eddm_bench.controllers"
+"""The entry-point group of users' controllers."""
 
 ALGORITHMS = ("mpc-no", "mpc-npln", "mpc-npla", "ctc-pid", "ctc-pid2dof")
 """The paper's algorithms."""
-MPC_ALGORITHMS = ("mpc-no", "mpc-npln", "mpc-npla")
-_USER: dict[str, tuple[type, type]] = {}
+
+PREDICTIVE = "predictive"
+"""Capability: needs the reference over a horizon (``controller.horizon`` > 0)."""
+DELAY_MODEL = "delay_model"
+"""Capability: models a computational delay of d samples itself (option ``delay``)."""
+INTERNAL_REFERENCE = "internal_reference"
+"""Capability: has an internal reference trajectory for steps (option ``t_ref``)."""
 
 
-def register(name: str, controller_cls: type, config_cls: type) -> None:
-    """Add a controller of your own under ``name``, to run it in any scenario or sweep.
+@dataclass(frozen=True)
+class Context:
+    """What per-scenario defaults may depend on."""
 
-    ``controller_cls(config, Tc, params)`` must follow :class:`controllers.base.Controller`
-    (``horizon``, ``reset``, ``step``) and ``config_cls`` must be a dataclass of its options.
-    Register at import time of your module so that sweep worker processes see it too.
+    Tc: float
+    """Sampling period [s]."""
+    ref: str
+    """Reference shape, 'cubic' or 'step'."""
+    delay: int
+    """Computational delay of the loop [samples]."""
+    robot: RobotModel
+    """The controller's model of the arm."""
+    robot_key: str = "eddm"
+    """The robot's name as given to --robot."""
+    q0: tuple[float, ...] | None = None
+    """The configuration the run starts from [rad] (n,), e.g. for tuning from M(q0)."""
+
+
+DefaultsFn = Callable[[Context, dict[str, Any]], dict[str, Any]]
+
+
+def _no_defaults(ctx: Context, options: dict[str, Any]) -> dict[str, Any]:
+    return dict(options)
+
+
+@dataclass(frozen=True)
+class Entry:
+    """A registered controller."""
+
+    name: str
+    """The name used by --algo and in results."""
+    factory: Callable[..., Controller]
+    """``factory(config, Tc, robot) -> Controller`` with robot a :class:`models.robot.RobotModel`."""
+    config_cls: type
+    """Frozen dataclass of the controller's options."""
+    defaults: DefaultsFn = _no_defaults
+    """``defaults(context, options) -> options``: fills per-scenario defaults (never overrides a given
+    option) and consumes the entry's ``extra_options``."""
+    capabilities: frozenset[str] = frozenset()
+    """Tags such as PREDICTIVE, DELAY_MODEL, INTERNAL_REFERENCE, 'paper', 'peer'."""
+    extra_options: dict[str, tuple[type, ...]] = field(default_factory=dict)
+    """Options the defaults consume that are not config fields, with their types (e.g. delay_aware)."""
+    description: str = ""
+    """One line for --help and reports."""
+
+    def option_names(self) -> tuple[str, ...]:
+        """Config fields and extra options."""
+        return tuple(f.name for f in dataclasses.fields(self.config_cls)) + tuple(self.extra_options)
+
+
+_ENTRIES: dict[str, Entry] = {}
+_PLUGINS_LOADED = False
+
+
+def _add(entry: Entry, replace: bool = False) -> None:
+    if not isinstance(entry, Entry):
+        raise ConfigError(f"entry: must be a controllers.registry.Entry, got {type(entry).__name__}")
+    if not dataclasses.is_dataclass(entry.config_cls):
+        raise ConfigError(f"config_cls: must be a dataclass of the controller's options, got {entry.config_cls!r}")
+    if entry.name in _ENTRIES and not replace and _ENTRIES[entry.name] is not entry:
+        raise ConfigError(f"algo: {entry.name!r} is already registered; choose another name")
+    _ENTRIES[entry.name] = entry
+
+
+def register(
+    name: str | Entry,
+    controller_cls: Callable[..., Controller] | None = None,
+    config_cls: type | None = None,
+    *,
+    defaults: DefaultsFn = _no_defaults,
+    capabilities: frozenset[str] | set[str] = frozenset(),
+    description: str = "",
+    replace: bool = False,
+) -> Entry:
+    """Add a controller of your own, to run it in any scenario, sweep or CLI command.
+
+    Either ``register(Entry(...))`` or ``register(name, controller_cls, config_cls, ...)``.
+    ``controller_cls(config, Tc, robot)`` must follow :class:`controllers.base.Controller`
+    (``horizon``, ``reset``, ``step``); ``robot`` is the controller's
+    :class:`models.robot.RobotModel` (its ``n`` joints, ``u_max``, ``mass_matrix``...).
+    Registering the same name twice is an error unless ``replace``. For sweep workers (spawned
+    processes) to see it, expose it through the ``eddm_bench.controllers`` entry-point group.
     """
+    _load_plugins()
+    if isinstance(name, Entry):
+        entry = name
+    else:
+        if name in ALGORITHMS:
+            raise ConfigError(f"algo: {name!r} is one of the paper's algorithms; choose another name")
+        if controller_cls is None or config_cls is None:
+            raise ConfigError("register: give an Entry, or a name with controller_cls and config_cls")
+        entry = Entry(
+            name, controller_cls, config_cls, defaults, frozenset(capabilities), description=description
+        )
+    _add(entry, replace=replace)
+    return entry
+
+
+def unregister(name: str) -> None:
+    """Remove a user's controller (the paper's cannot be removed)."""
     if name in ALGORITHMS:
-        raise ConfigError(f"algo: {name!r} is one of the paper's algorithms; choose another name")
-    if not dataclasses.is_dataclass(config_cls):
-        raise ConfigError(f"config_cls: must be a dataclass of the controller's options, got {config_cls!r}")
-    _USER[name] = (controller_cls, config_cls)
+        raise ConfigError(f"algo: {name!r} is one of the paper's algorithms and cannot be removed")
+    _ENTRIES.pop(name, None)
+
+
+def _load_plugins() -> None:
+    """Import the paper's entries, then every entry point of the group (once per process)."""
+    global _PLUGINS_LOADED
+    if _PLUGINS_LOADED:
+        return
+    _PLUGINS_LOADED = True
+    from controllers import paper_entries
+
+    for entry in paper_entries.entries():
+        _add(entry)
+    try:
+        from controllers import peers
+    except ImportError:  # the peers package is optional
+        peers = None
+    for entry in getattr(peers, "entries", list)():
+        _add(entry)
+    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            obj = ep.load()
+        except Exception as exc:  # a broken plugin is named, never silently skipped
+            raise ConfigError(
+                f"algo: the entry point {ep.name!r} ({ep.value}) of {ENTRY_POINT_GROUP} failed to load: "
+                f"{type(exc).__name__}: {exc}"
+            ) from None
+        if callable(obj) and not isinstance(obj, type):
+            got = obj()
+            for entry in got if isinstance(got, (list, tuple)) else [got]:
+                if entry is not None:
+                    _add(entry, replace=True)
+
+
+def entries() -> dict[str, Entry]:
+    """Every registered entry by name (the paper's first)."""
+    _load_plugins()
+    return dict(_ENTRIES)
 
 
 def algorithms() -> tuple[str, ...]:
-    """The paper's algorithms followed by the registered ones."""
-    return ALGORITHMS + tuple(_USER)
+    """The registered controller names, the paper's first."""
+    return tuple(entries())
 
 
-def _classes(algo: str) -> tuple[type, type]:
-    if algo in _USER:
-        return _USER[algo]
-    if algo in MPC_ALGORITHMS:
-        from controllers import mpc
-
-        cls = {"mpc-no": mpc.MpcNO, "mpc-npln": mpc.MpcNPLn, "mpc-npla": mpc.MpcNPLa}[algo]
-        return cls, mpc.MpcConfig
-    if algo == "ctc-pid":
-        from controllers import ctc
-
-        return ctc.CtcPid, ctc.CtcPidConfig
-    if algo == "ctc-pid2dof":
-        from controllers import ctc
-
-        return ctc.CtcPid2dof, ctc.CtcPid2dofConfig
-    raise ConfigError(f"algo: unknown algorithm {algo!r}; valid: {', '.join(algorithms())}")
+def entry(algo: str) -> Entry:
+    """The entry of an algorithm, or a ConfigError listing the valid names."""
+    found = entries().get(algo) if isinstance(algo, str) else None
+    if found is None:
+        raise ConfigError(f"algo: unknown algorithm {algo!r}; valid: {', '.join(algorithms())}")
+    return found
 
 
 def config_class(algo: str) -> type:
     """The frozen config dataclass of an algorithm."""
-    return _classes(algo)[1]
+    return entry(algo).config_cls
 
 
 def option_names(algo: str) -> tuple[str, ...]:
-    """The option names the algorithm's config accepts."""
-    return tuple(f.name for f in dataclasses.fields(config_class(algo)))
+    """The option names the algorithm accepts (config fields and the entry's extra options)."""
+    return entry(algo).option_names()
 
 
-def make_config(algo: str, options: dict[str, Any]) -> Any:
-    """Build and validate an algorithm's config from options (unknown keys are an error)."""
-    cfg_cls = config_class(algo)
-    names = set(option_names(algo))
+def resolve_options(algo: str, ctx: Context, options: dict[str, Any]) -> dict[str, Any]:
+    """Options with the entry's per-scenario defaults filled in (unknown keys are an error)."""
+    ent = entry(algo)
+    names = set(ent.option_names())
     unknown = sorted(set(options) - names)
     if unknown:
         raise ConfigError(f"{unknown[0]}: not an option of {algo}; valid: {', '.join(sorted(names))}")
-    return cfg_cls(**options)
+    return ent.defaults(ctx, dict(options))
 
 
-def make_controller(
-    algo: str, Tc: float, options: dict[str, Any] | None = None, params: LumpedParams = NOMINAL
-) -> Controller:
-    """Instantiate a registered controller with the given options, sampling period and model."""
-    cls, _ = _classes(algo)
-    return cls(make_config(algo, options or {}), Tc, params)
+def make_config(algo: str, options: dict[str, Any]) -> Any:
+    """Build and validate an algorithm's config from resolved options (unknown keys are an error)."""
+    cfg_cls = config_class(algo)
+    names = {f.name for f in dataclasses.fields(cfg_cls)}
+    unknown = sorted(set(options) - names)
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: not an option of {algo}; valid: {', '.join(sorted(names))}")
+    try:
+        return cfg_cls(**options)
+    except TypeError as exc:
+        raise ConfigError(f"{algo}: {exc}") from None
+
+
+def make_controller(algo: str, Tc: float, options: dict[str, Any] | None, robot: RobotModel) -> Controller:
+    """Instantiate a registered controller with resolved options, sampling period and model."""
+    if not (isinstance(Tc, (int, float)) and math.isfinite(Tc) and Tc > 0):
+        raise ConfigError(f"Tc: must be a finite number > 0 [s], got {Tc!r}")
+    return entry(algo).factory(make_config(algo, options or {}), Tc, robot)

@@ -1,4 +1,4 @@
-"""The two simulated plants behind one interface: MuJoCo, and the paper's explicit-Euler model.
+"""The two simulated plants behind one interface, for any arm: MuJoCo, and the paper's explicit-Euler model.
 
 Both hold the torque constant over a control interval of ``n`` substeps of ``Tp`` (zero-order
 hold), clip it to the torque limits (as MuJoCo's ``ctrllimited`` actuators do) and add an
@@ -15,9 +15,10 @@ from typing import Protocol, runtime_checkable
 import mujoco
 import numpy as np
 
-from models.errors import ConfigError
-from models.mjcf import build_model
-from models.params import NOMINAL, LumpedParams, with_payload
+from models.eddm.mjcf import build_model
+from models.eddm.params import NOMINAL, LumpedParams, with_payload
+from models.errors import ConfigError, EddmError
+from models.robot import RobotModel
 
 TP_DEFAULT = 1e-4  # [s]
 """The paper's simulation step Tp [s]."""
@@ -27,32 +28,40 @@ _REL_TOL = 1e-9
 
 @runtime_checkable
 class Plant(Protocol):
-    """A simulated arm advanced by zero-order-hold torque over whole control intervals."""
+    """A simulated arm of n joints advanced by zero-order-hold torque over whole control intervals."""
 
     dt: float
     """Simulation substep Tp [s]."""
+    n: int
+    """Number of joints."""
+    u_max: np.ndarray
+    """Torque limits [N m], (n,)."""
 
     def reset(self, q: Sequence[float], qd: Sequence[float], t: float = 0.0) -> None:
-        """Set joint angles ``q`` [rad] (2,), velocities ``qd`` [rad/s] (2,) and time ``t`` [s]."""
+        """Set joint angles ``q`` [rad] (n,), velocities ``qd`` [rad/s] (n,) and time ``t`` [s]."""
         ...
 
     def step(self, u: Sequence[float], n_substeps: int, tau_ext: Sequence[float] | None = None) -> None:
-        """Advance ``n_substeps`` substeps with motor torque ``u`` [N m] (2,) held constant.
+        """Advance ``n_substeps`` substeps with motor torque ``u`` [N m] (n,) held constant.
 
-        ``u`` is clipped to the torque limits; ``tau_ext`` [N m] (2,) is an external joint
+        ``u`` is clipped to the torque limits; ``tau_ext`` [N m] (n,) is an external joint
         torque added after clipping (``None`` means zero).
         """
         ...
 
     @property
     def state(self) -> np.ndarray:
-        """``[q1, q2, qd1, qd2]`` ([rad], [rad/s]), (4,)."""
+        """``[q; qd]`` ([rad], [rad/s]), (2n,)."""
         ...
 
     @property
     def time(self) -> float:
         """Simulated time [s]."""
         ...
+
+
+class PlantError(EddmError):
+    """The simulation itself went wrong (e.g. MuJoCo reset its state after a numerical blow-up)."""
 
 
 def substeps(Tc: float, Tp: float = TP_DEFAULT) -> int:
@@ -85,88 +94,130 @@ def _check_n(n_substeps: int) -> int:
     return int(n_substeps)
 
 
-def _clip(u: float, limit: float) -> float:
-    return min(max(u, -limit), limit)
-
-
-def _torques(u: Sequence[float], tau_ext: Sequence[float] | None, u_max: tuple[float, float]):
-    u1, u2 = float(u[0]), float(u[1])
-    if not (math.isfinite(u1) and math.isfinite(u2)):
-        raise ConfigError(f"u: must be two finite torques [N m], got {tuple(u)!r}")
-    u1, u2 = _clip(u1, u_max[0]), _clip(u2, u_max[1])
+def _torques(
+    u: Sequence[float], tau_ext: Sequence[float] | None, u_max: np.ndarray
+) -> tuple[np.ndarray, np.ndarray | None]:
+    ua = np.asarray(u, dtype=float)
+    if ua.shape != u_max.shape or not np.all(np.isfinite(ua)):
+        raise ConfigError(f"u: must be {len(u_max)} finite torques [N m], got {tuple(np.ravel(u))!r}")
+    ua = np.minimum(np.maximum(ua, -u_max), u_max)
     if tau_ext is None:
-        return u1, u2, 0.0, 0.0
-    e1, e2 = float(tau_ext[0]), float(tau_ext[1])
-    if not (math.isfinite(e1) and math.isfinite(e2)):
-        raise ConfigError(f"tau_ext: must be two finite torques [N m], got {tuple(tau_ext)!r}")
-    return u1, u2, e1, e2
+        return ua, None
+    ea = np.asarray(tau_ext, dtype=float)
+    if ea.shape != u_max.shape or not np.all(np.isfinite(ea)):
+        raise ConfigError(f"tau_ext: must be {len(u_max)} finite torques [N m], got {tuple(np.ravel(tau_ext))!r}")
+    return ua, ea
+
+
+_BAD_WARNINGS = ("mjWARN_BADQACC", "mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADCTRL")
+_LAST_WARNING: list[str] = []
+
+
+def _on_mujoco_warning(message: str) -> None:
+    """MuJoCo's warning hook: keep the text (the plant turns it into a PlantError); no MUJOCO_LOG.TXT."""
+    _LAST_WARNING[:] = [str(message).strip()]
+
+
+def _install_warning_handler() -> None:
+    """Route MuJoCo's warnings to this module instead of stderr and MUJOCO_LOG.TXT in the working folder."""
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_on_mujoco_warning)
 
 
 class MujocoPlant:
-    """The arm simulated by MuJoCo (``models/eddm.xml`` compiled by :func:`build_model`).
+    """An arm simulated by MuJoCo, driven by one torque motor per joint, joints and motors reached by name.
 
     Parameters
     ----------
-    params : the plant's true lumped parameters.
-    payload : optional point mass ``(mass [kg], distance from joint 2 [m])`` on link 2.
-    Tp : MuJoCo timestep [s].
+    model : a compiled MjModel whose actuators ``actuator_names`` are torque motors.
+    joint_names : the actuated joints, in the order of q (n,).
+    actuator_names : the motor of each joint, same order (n,).
+    u_max : torque limits [N m] (n,): the plant clips to them, as ctrllimited actuators do.
+    Tp : MuJoCo timestep [s] (overrides the model's).
+    params : for the EDDM arm, its lumped parameters (payload included), for reports.
 
-    Attributes ``model`` and ``data`` are the MuJoCo objects (for viewers and tests);
-    ``params`` are the lumped parameters of the simulated arm (payload included).
+    Attributes ``model`` and ``data`` are the MuJoCo objects (for viewers and tests). A MuJoCo
+    warning of a numerical blow-up (bad qacc, qpos or qvel, after which MuJoCo resets the state)
+    raises :class:`PlantError` instead of going on from the reset state.
     """
 
     def __init__(
         self,
-        params: LumpedParams = NOMINAL,
-        payload: tuple[float, float] | None = None,
+        model: mujoco.MjModel,
+        joint_names: Sequence[str],
+        actuator_names: Sequence[str],
+        u_max: Sequence[float],
         Tp: float = TP_DEFAULT,
+        params: LumpedParams | None = None,
     ) -> None:
         self.dt = _check_tp(Tp)
-        self.model = build_model(params, payload)
+        _install_warning_handler()
+        self.model = model
         self.model.opt.timestep = self.dt
         self.data = mujoco.MjData(self.model)
-        self.params = params if payload is None else with_payload(params, *payload)
-        self.u_max = params.u_max
+        self.params = params
+        self.n = len(joint_names)
+        if len(actuator_names) != self.n:
+            raise ConfigError(f"actuators: need one motor per joint ({self.n}), got {len(actuator_names)}")
+        self.u_max = np.asarray(u_max, dtype=float)
         m = self.model
-        self._motors = tuple(m.actuator(n).id for n in ("shoulder_motor", "elbow_motor"))
-        joints = (m.joint("shoulder"), m.joint("elbow"))
-        self._qadr = tuple(int(j.qposadr[0]) for j in joints)
-        self._vadr = tuple(int(j.dofadr[0]) for j in joints)
+        try:
+            joints = [m.joint(name) for name in joint_names]
+            self._motors = np.array([m.actuator(name).id for name in actuator_names], dtype=int)
+        except KeyError as exc:
+            raise ConfigError(f"robot: the MJCF has no joint or actuator named {exc}") from None
+        self.joint_names = tuple(joint_names)
+        self._qadr = np.array([int(j.qposadr[0]) for j in joints], dtype=int)
+        self._vadr = np.array([int(j.dofadr[0]) for j in joints], dtype=int)
+        self._warn_ids = [int(getattr(mujoco.mjtWarning, w)) for w in _BAD_WARNINGS]
         self._t0 = 0.0
         self._k = 0
-        self.reset((0.0, 0.0), (0.0, 0.0))
+        self.reset(np.zeros(self.n), np.zeros(self.n))
+
+    @classmethod
+    def eddm(
+        cls, params: LumpedParams = NOMINAL, payload: tuple[float, float] | None = None, Tp: float = TP_DEFAULT
+    ) -> MujocoPlant:
+        """The EDDM arm (``models/eddm.xml`` compiled for ``params`` and an optional payload on link 2)."""
+        model = build_model(params, payload)
+        truth = params if payload is None else with_payload(params, *payload)
+        return cls(model, ("shoulder", "elbow"), ("shoulder_motor", "elbow_motor"), params.u_max, Tp, truth)
 
     def reset(self, q: Sequence[float], qd: Sequence[float], t: float = 0.0) -> None:
-        """Set joint angles ``q`` [rad] (2,), velocities ``qd`` [rad/s] (2,) and time ``t`` [s]."""
+        """Set joint angles ``q`` [rad] (n,), velocities ``qd`` [rad/s] (n,) and time ``t`` [s]."""
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        for i in range(2):
-            d.qpos[self._qadr[i]] = float(q[i])
-            d.qvel[self._vadr[i]] = float(qd[i])
+        d.qpos[self._qadr] = np.asarray(q, dtype=float)
+        d.qvel[self._vadr] = np.asarray(qd, dtype=float)
         d.time = float(t)
         self._t0 = float(t)
         self._k = 0
         mujoco.mj_forward(m, d)
 
     def step(self, u: Sequence[float], n_substeps: int, tau_ext: Sequence[float] | None = None) -> None:
-        """Advance ``n_substeps`` MuJoCo steps (one ``mj_step`` call) with torque ``u`` [N m] (2,)."""
+        """Advance ``n_substeps`` MuJoCo steps (one ``mj_step`` call) with torque ``u`` [N m] (n,)."""
         n = _check_n(n_substeps)
-        u1, u2, e1, e2 = _torques(u, tau_ext, self.u_max)
+        ua, ea = _torques(u, tau_ext, self.u_max)
         d = self.data
-        d.ctrl[self._motors[0]] = u1
-        d.ctrl[self._motors[1]] = u2
-        d.qfrc_applied[self._vadr[0]] = e1
-        d.qfrc_applied[self._vadr[1]] = e2
+        d.ctrl[self._motors] = ua
+        d.qfrc_applied[self._vadr] = 0.0 if ea is None else ea
         mujoco.mj_step(self.model, d, nstep=n)
         self._k += n
+        warning = d.warning
+        for w in self._warn_ids:
+            if warning[w].number:
+                name = _BAD_WARNINGS[self._warn_ids.index(w)]
+                text = f" ({_LAST_WARNING[0]})" if _LAST_WARNING else ""
+                raise PlantError(
+                    f"MuJoCo reported {name}{text} at t = {self.time:.4f} s and reset the simulation "
+                    "(a numerical blow-up: torques or disturbances far too large for this model)"
+                )
 
     @property
     def state(self) -> np.ndarray:
-        """``[q1, q2, qd1, qd2]`` ([rad], [rad/s]), (4,)."""
+        """``[q; qd]`` ([rad], [rad/s]), (2n,)."""
         d = self.data
-        return np.array(
-            [d.qpos[self._qadr[0]], d.qpos[self._qadr[1]], d.qvel[self._vadr[0]], d.qvel[self._vadr[1]]]
-        )
+        return np.concatenate([d.qpos[self._qadr], d.qvel[self._vadr]])
 
     @property
     def time(self) -> float:
@@ -175,75 +226,56 @@ class MujocoPlant:
 
 
 class EulerPlant:
-    """The paper's plant: explicit Euler of (1)-(3) at ``Tp`` with full friction (35).
+    """The paper's plant: explicit Euler of (1)-(3) at ``Tp`` with full friction (35), for any RobotModel.
 
-    Friction is viscous plus ``Fc sgn(qd)`` with joint 1's asymmetry (fc1_pos for qd1 > 0,
-    fc1_neg for qd1 < 0) and ``sgn(0) = 0``. Eq. (34) is used with ``C21 = +p3 sin(q2) qd1``.
+    Friction is viscous plus Coulomb with each joint's asymmetry (``fc_pos`` for qd > 0, ``fc_neg``
+    for qd < 0) and ``sgn(0) = 0`` (:func:`models.robot.coulomb`).
 
     Parameters
     ----------
-    params : the plant's true lumped parameters.
-    payload : optional point mass ``(mass [kg], distance from joint 2 [m])`` on link 2, applied
-        through :func:`models.params.with_payload`.
+    robot : the plant's true model (its :meth:`~models.robot.RobotModel.simulate_euler`).
     Tp : integration step [s].
     """
 
-    def __init__(
-        self,
-        params: LumpedParams = NOMINAL,
-        payload: tuple[float, float] | None = None,
-        Tp: float = TP_DEFAULT,
-    ) -> None:
+    def __init__(self, robot: RobotModel, Tp: float = TP_DEFAULT) -> None:
         self.dt = _check_tp(Tp)
-        self.params = params if payload is None else with_payload(params, *payload)
-        self.u_max = params.u_max
-        self._x = (0.0, 0.0, 0.0, 0.0)
+        self.robot = robot
+        self.params = getattr(robot, "params", None)
+        self.n = robot.n
+        self.u_max = np.asarray(robot.u_max, dtype=float)
+        self._x: tuple[float, ...] = (0.0,) * (2 * self.n)
         self._t0 = 0.0
         self._k = 0
 
+    @classmethod
+    def eddm(
+        cls, params: LumpedParams = NOMINAL, payload: tuple[float, float] | None = None, Tp: float = TP_DEFAULT
+    ) -> EulerPlant:
+        """The EDDM arm with the lumped ``params`` (and a point-mass payload on link 2, by the lumped formulas)."""
+        from models.eddm.analytic import EddmAnalytic
+
+        truth = params if payload is None else with_payload(params, *payload)
+        plant = cls(EddmAnalytic(truth), Tp)
+        plant.u_max = np.asarray(params.u_max, dtype=float)
+        return plant
+
     def reset(self, q: Sequence[float], qd: Sequence[float], t: float = 0.0) -> None:
-        """Set joint angles ``q`` [rad] (2,), velocities ``qd`` [rad/s] (2,) and time ``t`` [s]."""
-        self._x = (float(q[0]), float(q[1]), float(qd[0]), float(qd[1]))
+        """Set joint angles ``q`` [rad] (n,), velocities ``qd`` [rad/s] (n,) and time ``t`` [s]."""
+        self._x = tuple(float(a) for a in q) + tuple(float(a) for a in qd)
         self._t0 = float(t)
         self._k = 0
 
     def step(self, u: Sequence[float], n_substeps: int, tau_ext: Sequence[float] | None = None) -> None:
-        """Advance ``n_substeps`` Euler steps of (3) at ``Tp`` with torque ``u`` [N m] (2,) held."""
+        """Advance ``n_substeps`` Euler steps of (3) at ``Tp`` with torque ``u`` [N m] (n,) held."""
         n = _check_n(n_substeps)
-        u1, u2, e1, e2 = _torques(u, tau_ext, self.u_max)
-        u1 += e1
-        u2 += e2
-        p = self.params
-        p1, p2, p3, p4, p5 = p.p1, p.p2, p.p3, p.p4, p.p5
-        fv1, fv2, fc1p, fc1n, fc2 = p.fv1, p.fv2, p.fc1_pos, p.fc1_neg, p.fc2
-        T = self.dt
-        sin, cos = math.sin, math.cos
-        q1, q2, w1, w2 = self._x
-        for _ in range(n):
-            s2 = sin(q2)
-            c2 = cos(q2)
-            g2 = p5 * sin(q1 + q2)
-            h = p3 * s2
-            m11 = p1 + 2.0 * p3 * c2
-            m12 = p2 + p3 * c2
-            f1 = fc1p if w1 > 0.0 else (-fc1n if w1 < 0.0 else 0.0)
-            f2 = fc2 if w2 > 0.0 else (-fc2 if w2 < 0.0 else 0.0)
-            # r = u - C qd - F(qd) - g
-            r1 = u1 + h * (2.0 * w1 + w2) * w2 - fv1 * w1 - f1 - p4 * sin(q1) - g2
-            r2 = u2 - h * w1 * w1 - fv2 * w2 - f2 - g2
-            inv_det = T / (m11 * p2 - m12 * m12)
-            q1, q2, w1, w2 = (
-                q1 + T * w1,
-                q2 + T * w2,
-                w1 + (p2 * r1 - m12 * r2) * inv_det,
-                w2 + (m11 * r2 - m12 * r1) * inv_det,
-            )
-        self._x = (q1, q2, w1, w2)
+        ua, ea = _torques(u, tau_ext, self.u_max)
+        total = ua if ea is None else ua + ea
+        self._x = self.robot.simulate_euler(self._x, total.tolist(), n, self.dt)
         self._k += n
 
     @property
     def state(self) -> np.ndarray:
-        """``[q1, q2, qd1, qd2]`` ([rad], [rad/s]), (4,)."""
+        """``[q; qd]`` ([rad], [rad/s]), (2n,)."""
         return np.array(self._x)
 
     @property
@@ -252,7 +284,7 @@ class EulerPlant:
         return self._t0 + self._k * self.dt
 
 
-PLANTS: dict[str, type[MujocoPlant] | type[EulerPlant]] = {"mujoco": MujocoPlant, "euler": EulerPlant}
+PLANTS = ("mujoco", "euler")
 """Plant kinds by name."""
 
 
@@ -261,10 +293,13 @@ def make_plant(
     params: LumpedParams = NOMINAL,
     payload: tuple[float, float] | None = None,
     Tp: float = TP_DEFAULT,
-) -> Plant:
-    """A plant by name: ``"mujoco"`` (:class:`MujocoPlant`) or ``"euler"`` (:class:`EulerPlant`)."""
-    try:
-        cls = PLANTS[kind]
-    except (KeyError, TypeError):
-        raise ConfigError(f"plant: unknown kind {kind!r}; valid: {', '.join(sorted(PLANTS))}") from None
-    return cls(params, payload=payload, Tp=Tp)
+) -> MujocoPlant | EulerPlant:
+    """The EDDM arm as a plant by name: ``"mujoco"`` (:class:`MujocoPlant`) or ``"euler"`` (:class:`EulerPlant`).
+
+    Other arms' plants come from :func:`models.robots.load_robot` (``Robot.make_plant``).
+    """
+    if kind == "mujoco":
+        return MujocoPlant.eddm(params, payload=payload, Tp=Tp)
+    if kind == "euler":
+        return EulerPlant.eddm(params, payload=payload, Tp=Tp)
+    raise ConfigError(f"plant: unknown kind {kind!r}; valid: {', '.join(PLANTS)}")

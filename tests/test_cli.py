@@ -38,7 +38,7 @@ def test_run_json_has_the_promised_fields():
 
 
 BAD = [
-    (["run", "--algo", "mpc-xx"], "--algo"),
+    (["run", "--algo", "mpc-xx"], "algo"),
     (["run", "--algo", "mpc-npln", "--dist", "Cf+Q"], "dist"),
     (["run", "--algo", "mpc-npln", "--solver", "nosuch"], "solver"),
     (["run", "--algo", "mpc-npln", "--tc", "0.00015"], "Tc"),

@@ -13,7 +13,7 @@ from controllers.ctc import CtcPid2dofConfig, CtcPidConfig
 from controllers.mpc import MpcConfig
 from controllers.registry import ALGORITHMS, make_config
 from models.errors import ConfigError
-from models.params import LumpedParams
+from models.eddm.params import LumpedParams
 
 CONFIGS = (MpcConfig, CtcPidConfig, CtcPid2dofConfig, Scenario, LumpedParams, Diagnostics, Reference)
 

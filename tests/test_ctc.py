@@ -21,7 +21,7 @@ from controllers.ctc import (
     SetpointPrefilter,
     triple_pole_gains,
 )
-from models.dynamics import (
+from models.eddm.analytic import (
     coriolis_matrix,
     coulomb_friction,
     forward_dynamics,
@@ -30,7 +30,7 @@ from models.dynamics import (
     mass_matrix,
 )
 from models.errors import ConfigError
-from models.params import NOMINAL
+from models.eddm.params import NOMINAL
 
 Q_REF = np.array([0.6, 1.0])  # [rad] a pose with non-trivial gravity and coupling
 
@@ -249,6 +249,12 @@ def test_coulomb_compensation_signs():
     ] == pytest.approx(7.17)
 
 
+def _pf_step(pf, r):
+    """The prefilter's (r_f, rd_f, rdd_f) at one sample, flattened to (rf1, rf2, rdf1, rdf2, rddf1, rddf2)."""
+    f, fd, fdd = pf.step(list(r))
+    return (*f, *fd, *fdd)
+
+
 def test_prefilter_matches_exact_discretisation():
     """The prefilter equals the zero-order-hold equivalent of 1/(T_F s + 1) and the continuous response."""
     t_f, Tc = 0.15, 0.005
@@ -263,7 +269,7 @@ def test_prefilter_matches_exact_discretisation():
     r = np.repeat(rng.uniform(-2, 2, size=(n // 20, 2)), 20, axis=0)  # piecewise constant [rad]
     r0 = np.array([0.3, -0.1])
     pf.reset(r0)
-    out = np.array([pf.step(*rk) for rk in r])  # (n, 6)
+    out = np.array([_pf_step(pf, rk) for rk in r])  # (n, 6)
     # Continuous filter, input held over each period, on a fine grid of 50 points per period.
     fine = 50
     t = np.arange(n * fine + 1) * (Tc / fine)
@@ -283,7 +289,7 @@ def test_prefilter_feedforward_is_consistent():
     t_f, Tc = 0.15, 0.005
     pf = SetpointPrefilter(t_f, Tc)
     pf.reset((0.0, 0.0))
-    rows = [pf.step(1.13, 1.10) for _ in range(200)]
+    rows = [_pf_step(pf, (1.13, 1.10)) for _ in range(200)]
     a = math.exp(-Tc / t_f)
     for k in range(len(rows) - 1):
         f1, f2, d1, d2, dd1, dd2 = rows[k]
@@ -311,7 +317,7 @@ def test_2dof_is_ctcpid_on_filtered_reference():
     for _ in range(30):
         x = x0 + rng.normal(0, 0.01, 4)
         step_ref = (0.25, -0.28)
-        f1, f2, d1, d2, dd1, dd2 = pf.step(*step_ref)
+        f1, f2, d1, d2, dd1, dd2 = _pf_step(pf, step_ref)
         u_two = two.step(x, _ref(step_ref, (9.0, 9.0), (99.0, 99.0))).u  # qd, qdd rows are ignored
         u_one = one.step(x, _ref((f1, f2), (d1, d2), (dd1, dd2))).u
         assert np.array_equal(u_two, u_one)
@@ -357,11 +363,18 @@ def test_unknown_config_key_is_rejected(cls):
 
 
 @pytest.mark.parametrize("cls", [CtcPidConfig, CtcPid2dofConfig])
-@pytest.mark.parametrize("alpha", [0.0, -1.0, (18.0, 0.0), (math.nan, 20.0), (1.0, 2.0, 3.0), "fast"])
+@pytest.mark.parametrize("alpha", [0.0, -1.0, (18.0, 0.0), (math.nan, 20.0), (), "fast", True])
 def test_bad_alpha_is_rejected(cls, alpha):
-    """alpha <= 0, non-finite or of the wrong shape raises ConfigError naming 'alpha'."""
+    """alpha <= 0, non-finite or not numbers raises ConfigError naming 'alpha'."""
     with pytest.raises(ConfigError, match=r"^alpha: "):
         cls(alpha=alpha)
+
+
+@pytest.mark.parametrize("ctrl_cls,cfg_cls", [(CtcPid, CtcPidConfig), (CtcPid2dof, CtcPid2dofConfig)])
+def test_alpha_of_the_wrong_length_is_rejected_by_the_arm(ctrl_cls, cfg_cls):
+    """Three alphas are a valid config but not for the two-joint arm: the controller names 'alpha' and n."""
+    with pytest.raises(ConfigError, match=r"^alpha: needs 1 or 2 values"):
+        ctrl_cls(cfg_cls(alpha=(1.0, 2.0, 3.0)), 0.005)
 
 
 @pytest.mark.parametrize("t_f", [0.0, -0.15, math.inf, math.nan, "0.15", True])

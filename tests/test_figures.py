@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import pytest
 
 from bench import figures
 from models.errors import EddmError
+
+MENAGERIE = Path(__file__).resolve().parents[2] / "shared" / "menagerie"
 
 
 def test_figure_specs_follow_the_captions():
@@ -67,3 +70,46 @@ def test_unknown_figure_is_rejected():
     """Asking for a figure the paper does not have names the valid numbers."""
     with pytest.raises(EddmError, match="valid: 5, 6, 7, 8, 9, 10, 11, 12"):
         figures.make_figures("unused", which=[4])
+
+
+def test_a_seven_joint_run_is_drawn_with_a_torque_panel_per_joint(tmp_path, monkeypatch):
+    """plot_figure draws a 7-DOF Panda run: 7 positions on top and 7 torque panels with the arm's limits."""
+    pytest.importorskip("matplotlib")
+    if not (MENAGERIE / "franka_emika_panda").is_dir():
+        pytest.skip(f"no MuJoCo Menagerie copy at {MENAGERIE}")
+    pytest.importorskip("pinocchio", reason="an MJCF arm's controller model needs pin (Pinocchio)")
+    monkeypatch.setenv("MENAGERIE_ROOT", str(MENAGERIE))
+    import matplotlib.pyplot as plt
+
+    from bench.runner import RunSpec, run
+    from bench.scenarios import Scenario
+    from models.robots import load_robot
+
+    home = load_robot("menagerie:franka_emika_panda").home
+    scen = Scenario(
+        robot="menagerie:franka_emika_panda",
+        dist="Zu",
+        t_end=0.2,
+        levels=(tuple(home), tuple(home + 0.05)),
+        t_changes=(0.02,),
+        t_move=0.1,
+        zu_time=0.1,
+    )
+    result = run(RunSpec.make("ctc-pid", scen))
+    drawn = {}
+    real_close = plt.close
+
+    def close(fig):  # keep the figure for the checks below
+        drawn["fig"] = fig
+        real_close(fig)
+
+    monkeypatch.setattr(plt, "close", close)
+    path = figures.plot_figure(result, tmp_path / "panda.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    axes = drawn["fig"].axes
+    assert len(axes) == 8
+    assert [ax.get_ylabel() for ax in axes[1:]] == [f"u{j} [N m]" for j in range(1, 8)]
+    u_max = scen.robot_obj.u_max
+    for ax, limit in zip(axes[1:], u_max, strict=True):
+        assert ax.get_ylim()[1] >= limit
+    assert len(axes[0].get_lines()) == 14 + 1  # q and reference per joint, and the Zu marker

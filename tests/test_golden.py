@@ -2,7 +2,7 @@
 
 import math
 
-from bench import golden
+from bench.paper import golden
 
 
 def test_golden_file_covers_the_paper_grid():
@@ -12,8 +12,8 @@ def test_golden_file_covers_the_paper_grid():
     assert all(e["status"] == "ok" and math.isfinite(e["ise"]) for e in entries.values())
 
 
-def test_every_ise_reproduces_to_1e6():
-    """The whole grid recomputed equals the golden ISE to 1e-6 relative; the claims keep their verdicts."""
+def test_every_ise_reproduces_to_1e9():
+    """The whole grid recomputed equals the golden ISE to 1e-9 relative; the claims keep their verdicts."""
     ours = golden.compute(golden.paper_specs(), jobs=2)
     lines = golden.diff(ours, golden.read()) + golden.diff_claims(ours, golden.read_claims())
     assert not lines, (
@@ -29,8 +29,8 @@ def test_recorded_claims_follow_from_the_golden_numbers():
 
 
 def test_diff_reports_a_moved_value():
-    """A value moved by more than 1e-6 relative is reported in a readable line; less is not."""
+    """A value moved by more than 1e-9 relative is reported in a readable line; less is not."""
     g = {"a": {"run_id": "x", "ise": 1.0, "overshoot_pct": 0.0, "status": "ok"}}
-    assert golden.diff({"a": dict(g["a"], ise=1.0 + 5e-7)}, g) == []
+    assert golden.diff({"a": dict(g["a"], ise=1.0 + 5e-10)}, g) == []
     (line,) = golden.diff({"a": dict(g["a"], ise=1.00001)}, g)
     assert line.startswith("~ a: ISE 1.00001 vs golden 1") and "+1.000e-05 relative" in line

@@ -55,12 +55,18 @@ def test_missing_grid_file():
         load_grid("does-not-exist.toml")
 
 
-def test_shipped_grids_load():
-    """Every grid file in grids/ parses into valid runs."""
+def test_shipped_grids_load(request):
+    """Every grid file in grids/ parses into valid runs (the arms grid where the Menagerie arms load)."""
     from pathlib import Path
+
+    from tests.conftest import arms_skip_reason
 
     files = sorted((Path(__file__).resolve().parents[1] / "grids").glob("*.toml"))
     assert files
     for path in files:
+        if "menagerie:" in path.read_text():
+            if arms_skip_reason():
+                continue
+            request.getfixturevalue("menagerie")
         name, specs = load_grid(path)
         assert name and specs

@@ -8,9 +8,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from models import dynamics
+from models.eddm import analytic as dynamics
 from models.errors import ConfigError, EddmError
-from models.mjcf import (
+from models.eddm.mjcf import (
     DEFAULT_PAYLOAD_DISTANCE,
     MODEL_PATH,
     PhysicalParams,
@@ -19,7 +19,7 @@ from models.mjcf import (
     lumped_from_model,
     physical_from_lumped,
 )
-from models.params import GRAVITY, NOMINAL, P1, LumpedParams, with_payload
+from models.eddm.params import GRAVITY, NOMINAL, P1, LumpedParams, with_payload
 
 _D = mujoco.mjtDisableBit
 _LUMPED = ("p1", "p2", "p3", "p4", "p5")

@@ -21,9 +21,9 @@ from controllers.mpc import (
     step_response_recursive,
 )
 from controllers.qp import QpSolution, QpSolveError
-from models.dynamics import EddmModel, augment_delay
+from models.eddm.analytic import EddmModel, augment_delay
 from models.errors import ConfigError
-from models.params import NOMINAL
+from models.eddm.params import NOMINAL
 
 TC = 0.005  # [s]
 TP = 1e-4  # [s] plant integration step (§3.1)
@@ -190,7 +190,7 @@ def test_controller_dynamic_matrix_matches_the_reference_construction():
     ctrl.step(x, constant_ref((0.5, 1.0), ctrl.horizon))
     A, B = EddmModel(NOMINAL, TC).jacobians(x, (20.0, 3.0))
     M = dynamic_matrix(step_response_recursive(A, B, 18), 3)
-    np.testing.assert_allclose(ctrl._M, M, rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(ctrl.prediction.M, M, rtol=1e-12, atol=1e-18)
 
 
 @pytest.mark.parametrize("d", [1, 2, 3])
@@ -340,13 +340,15 @@ def test_no_sensitivities_equal_finite_differences():
         x = np.array([0.3, 0.8, 1.0, -2.0])
         ctrl.reset(x, np.array([30.0, 2.0]))
         ctrl.step(x, constant_ref((0.4, 0.9), ctrl.horizon))
-        ctrl._v = (1e-4, 2e-4, -1e-3, 3e-3)
+        prob = ctrl.last_problem
+        prob.v = (1e-4, 2e-4, -1e-3, 3e-3)
+        pred = ctrl.prediction
         z = np.random.default_rng(1).standard_normal(2 * Nu) * 5.0
-        Y, J = ctrl._rollout_sens(z)
-        np.testing.assert_allclose(Y, ctrl._rollout(z), rtol=0, atol=1e-14)
+        Y, J = pred.outputs_sens(prob, z)
+        np.testing.assert_allclose(Y, pred.outputs(prob, z), rtol=0, atol=1e-14)
         h = 1e-4
         Jf = np.column_stack(
-            [(ctrl._rollout(z + h * e) - ctrl._rollout(z - h * e)) / (2 * h) for e in np.eye(2 * Nu)]
+            [(pred.outputs(prob, z + h * e) - pred.outputs(prob, z - h * e)) / (2 * h) for e in np.eye(2 * Nu)]
         )
         np.testing.assert_allclose(J, Jf, rtol=0, atol=1e-9 * np.abs(J).max())
 
@@ -397,7 +399,7 @@ def test_delay_aware_prediction_is_exact_on_the_model_plant(cls, d):
     preds, qs = [], []
     for k in range(len(q_ref) - N - 1):
         res = ctrl.step(np.array(x), _window(q_ref, k, N))
-        assert k == 0 or max(map(abs, ctrl._v)) == 0.0
+        assert k == 0 or max(map(abs, ctrl.last_problem.v)) == 0.0
         preds.append(res.diagnostics.predicted[: d + 1])
         pending.append(res.u)
         x = model.step(*x, *pending.pop(0))
@@ -419,11 +421,11 @@ def test_delay_aware_free_trajectory_uses_the_committed_torques():
     ctrl = MpcNPLa(MpcConfig(delay=d))
     x = np.array([0.2, 0.5, 0.3, -0.6])
     ctrl.reset(x, np.zeros(2))
-    ctrl._hist = [(0.0, 0.0), (10.0, 1.0), (20.0, -1.0), (30.0, 2.0)]  # acted, committed..., u(k-1)
+    ctrl.history.rows = [(0.0, 0.0), (10.0, 1.0), (20.0, -1.0), (30.0, 2.0)]  # acted, committed..., u(k-1)
     ctrl.step(x, constant_ref((0.2, 0.5), ctrl.horizon))
     U = np.array([(10.0, 1.0), (20.0, -1.0)] + [(30.0, 2.0)] * (ctrl.horizon - 2))
     Y = EddmModel(NOMINAL, TC).rollout(x, U)[:, :2].ravel()
-    np.testing.assert_allclose(ctrl._Y0, Y, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(ctrl.last_problem.Y0, Y, rtol=0, atol=1e-14)
 
 
 def test_internal_reference_follows_eq_39():
@@ -434,7 +436,7 @@ def test_internal_reference_follows_eq_39():
     ctrl.step(x, constant_ref((1.0, 1.0), ctrl.horizon))
     p = np.arange(1, 19)[:, None]
     expected = (1 - 0.9**p) * np.array([1.0, 1.0]) + 0.9**p * x[:2]
-    np.testing.assert_allclose(ctrl._Yref.reshape(18, 2), expected, rtol=1e-14)
+    np.testing.assert_allclose(ctrl.last_problem.Yref.reshape(18, 2), expected, rtol=1e-14)
 
 
 # -- constraints -----------------------------------------------------------------------------------
@@ -468,8 +470,12 @@ def test_constraints_hold(q, qd, u_frac, dq_ref, du_max, y_margin):
         u = res.u
         assert np.all(np.isfinite(u))
         assert np.all(np.abs(u) <= U_MAX)
+        # A QP solved again at the looser retry tolerance (reported in the diagnostics) meets its
+        # limits to that tolerance (1e-9 in the Jacobi-scaled variables), not to the last bit.
+        retried = "solved again" in (res.diagnostics.fallback or "")
+        tol = 1e-8 if retried else 1e-9
         if du_max is not None:
-            assert np.all(np.abs(u - u_prev) <= np.array(du_max) + 1e-9)
+            assert np.all(np.abs(u - u_prev) <= np.array(du_max) + tol)
         if cls is MpcNPLa:
             continue
         # A QP-level retry (degenerate, near-zero-width bands) is allowed; a controller fallback is not.
@@ -478,7 +484,7 @@ def test_constraints_hold(q, qd, u_frac, dq_ref, du_max, y_margin):
         U = u_prev + np.cumsum(plan.reshape(cfg.Nu, 2), axis=0)
         assert np.all(np.abs(U) <= U_MAX + 1e-9)
         if du_max is not None:
-            assert np.all(np.abs(plan) <= np.tile(du_max, cfg.Nu) + 1e-9)
+            assert np.all(np.abs(plan) <= np.tile(du_max, cfg.Nu) + tol)
         if y_margin is not None and cls is MpcNPLn:
             Y = res.diagnostics.predicted
             assert np.all(Y <= np.array(cfg.y_max) + 1e-9)
@@ -496,7 +502,7 @@ def test_output_limit_feasibility_check_agrees_with_linprog():
         ctrl = MpcNPLn(cfg)
         ctrl.reset(x, u_prev)
         res = ctrl.step(x, constant_ref(tuple(target), cfg.N))
-        M, Y0 = ctrl._M, ctrl._Y0
+        M, Y0 = ctrl.prediction.M, ctrl.last_problem.Y0
         L = np.kron(np.tril(np.ones((cfg.Nu, cfg.Nu))), np.eye(2))
         um, up = np.tile(U_MAX, cfg.Nu), np.tile(u_prev, cfg.Nu)
         A_ub = np.vstack([M, L, -L])
@@ -524,7 +530,7 @@ def test_npln_falls_back_to_npla_when_the_qp_fails(monkeypatch, broken):
     ref = constant_ref((1.5, 1.5), 18)
     ctrl = MpcNPLn()
     ctrl.reset(x)
-    backend = ctrl._qp_backend()
+    backend = ctrl.layout.qp_backend()
     monkeypatch.setattr(type(backend), "solve", broken if broken is _nan else staticmethod(broken))
     res = ctrl.step(x, ref)
     expected = MpcNPLa()
@@ -540,15 +546,15 @@ def test_no_falls_back_through_npln_npla_to_hold(monkeypatch):
     ref = constant_ref((1.5, 1.5), 18)
     ctrl = MpcNO()
     ctrl.reset(x, np.array([250.0, -20.0]))  # clipped to the limits
-    monkeypatch.setattr(type(ctrl._qp_backend()), "solve", staticmethod(_raise))
+    monkeypatch.setattr(type(ctrl.layout.qp_backend()), "solve", staticmethod(_raise))
     res = ctrl.step(x, ref)
     assert res.diagnostics.fallback.startswith("mpc-npla: mpc-no failed")
     assert "mpc-npln failed" in res.diagnostics.fallback
-    monkeypatch.setattr(MpcNO, "_solve_npla", lambda self: _raise())
+    monkeypatch.setattr("controllers.mpc.controller.solve_npla", _raise)
     res = ctrl.step(x, ref)
     assert res.diagnostics.fallback.startswith("hold u(k-1)")
     assert res.diagnostics.status == "hold"
-    np.testing.assert_array_equal(res.u, ctrl._hist[-1])
+    np.testing.assert_array_equal(res.u, ctrl.history.last)
     assert np.all(np.isfinite(res.u)) and np.all(np.abs(res.u) <= U_MAX)
 
 

@@ -8,10 +8,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from models import dynamics
+from models.eddm import analytic as dynamics
 from models.errors import ConfigError
-from models.mjcf import DEFAULT_PAYLOAD_DISTANCE, build_model
-from models.params import NOMINAL, P1, with_payload
+from models.eddm.mjcf import DEFAULT_PAYLOAD_DISTANCE, build_model
+from models.eddm.params import NOMINAL, P1, with_payload
 from models.plants import EulerPlant, MujocoPlant, Plant, make_plant, substeps
 
 _D = mujoco.mjtDisableBit
@@ -23,7 +23,7 @@ _BREAKAWAY_IDS = ["joint1+", "joint1-", "joint2+", "joint2-"]
 
 def _weightless_mujoco() -> MujocoPlant:
     """The nominal MuJoCo plant with gravity switched off, so that only friction resists a torque."""
-    plant = MujocoPlant(NOMINAL)
+    plant = MujocoPlant.eddm(NOMINAL)
     plant.model.opt.gravity[:] = 0.0
     return plant
 
@@ -113,7 +113,7 @@ def test_undamped_frictionless_mujoco_arm_conserves_energy() -> None:
 def test_euler_plant_without_coulomb_equals_the_model_step() -> None:
     """With Coulomb friction zero, one EulerPlant substep is bit-identical to EddmModel(params, Tp).step."""
     params = P1.replace(fc1_pos=0.0, fc1_neg=0.0, fc2=0.0)
-    plant = EulerPlant(params)
+    plant = EulerPlant.eddm(params)
     model = dynamics.EddmModel(params, 1e-4)
     rng = np.random.default_rng(3)
     for _ in range(100):
@@ -126,7 +126,7 @@ def test_euler_plant_without_coulomb_equals_the_model_step() -> None:
 
 def test_euler_plant_step_follows_full_friction() -> None:
     """One EulerPlant substep is x + Tp [qd; M^-1 (u - C qd - F(qd) - g)] with the asymmetric Coulomb term."""
-    plant = EulerPlant(NOMINAL)
+    plant = EulerPlant.eddm(NOMINAL)
     rng = np.random.default_rng(4)
     for _ in range(100):
         q = rng.uniform(-2.0, 2.0, 2)
@@ -187,7 +187,7 @@ def test_plants_agree_closed_loop() -> None:
 def test_payload_plant_matches_with_payload() -> None:
     """The MuJoCo payload plant's M(q) and g(q) equal the analytic model of with_payload(...)."""
     payload = (1.0, DEFAULT_PAYLOAD_DISTANCE)
-    plant = MujocoPlant(NOMINAL, payload=payload)
+    plant = MujocoPlant.eddm(NOMINAL, payload=payload)
     truth = with_payload(NOMINAL, *payload)
     assert plant.params == truth
     m, d = plant.model, plant.data
@@ -269,7 +269,7 @@ def test_substeps() -> None:
 
 def test_bad_plant_arguments_raise() -> None:
     """Unknown kinds, bad Tp, bad substep counts and non-finite torques raise ConfigError naming the field."""
-    with pytest.raises(ConfigError, match=r"^plant: unknown kind 'rk4'; valid: euler, mujoco"):
+    with pytest.raises(ConfigError, match=r"^plant: unknown kind 'rk4'; valid: mujoco, euler"):
         make_plant("rk4", NOMINAL)
     for kind in _KINDS:
         with pytest.raises(ConfigError, match=r"^Tp:"):
@@ -282,4 +282,4 @@ def test_bad_plant_arguments_raise() -> None:
         with pytest.raises(ConfigError, match=r"^tau_ext:"):
             plant.step((0.0, 0.0), 1, (0.0, math.inf))
     with pytest.raises(ConfigError, match=r"^p1: not realisable"):
-        MujocoPlant(NOMINAL.replace(p1=1.0))
+        MujocoPlant.eddm(NOMINAL.replace(p1=1.0))

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 import rerun as rr
@@ -14,12 +15,18 @@ import rerun as rr
 from bench import rerun_log
 from bench.runner import RunResult, RunSpec, run
 from bench.scenarios import Scenario
+from models.eddm.params import NOMINAL, P1
 from models.errors import EddmError
+from models.robots import PlantSpec, load_robot
 
 SHORT = Scenario(
     levels=((0.0, 0.0), (0.3, 0.4)), t_changes=(0.05,), t_move=0.2, t_end=0.3, dist="Cf+Zu", zu_time=0.2
 )
 ALGOS = ("ctc-pid", "mpc-npla")
+MENAGERIE = Path(__file__).resolve().parents[2] / "shared" / "menagerie"
+PANDA = "menagerie:franka_emika_panda"
+PANDA_ALGOS = ("ctc-pid", "mpc-npln")
+EDDM_TIP = 0.168  # [m] joint 2 to the MJCF's "tip" site of link 2 (models/eddm.xml)
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +48,28 @@ def files(results: dict[str, RunResult], tmp_path_factory: pytest.TempPathFactor
     rec.close()
     paths["sweep"] = sweep
     return paths
+
+
+@pytest.fixture(scope="module")
+def panda(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[RunResult, Path]]:
+    """Short CTC-PID and MPC-NPLn runs of the 7-DOF Panda (local Menagerie copy), each logged to a file."""
+    if not (MENAGERIE / "franka_emika_panda").is_dir():
+        pytest.skip(f"no MuJoCo Menagerie copy at {MENAGERIE}")
+    pytest.importorskip("pinocchio", reason="an MJCF arm's controller model needs pin (Pinocchio)")
+    out = tmp_path_factory.mktemp("panda")
+    runs = {}
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MENAGERIE_ROOT", str(MENAGERIE))
+        home = load_robot(PANDA).home
+        levels = (tuple(home), tuple(home + 0.05))  # a gentle move: the short run must end unsaturated
+        scen = Scenario(robot=PANDA, dist="nominal", t_end=0.2, levels=levels, t_changes=(0.02,), t_move=0.1)
+        for algo in PANDA_ALGOS:
+            res = run(RunSpec.make(algo, scen))
+            assert res.status == "ok", res.reason
+            path = out / f"panda-{algo}.rrd"
+            rerun_log.log_run(res, rrd=path)
+            runs[algo] = (res, path)
+    return runs
 
 
 def _chunks(reader, store) -> dict[str, list]:
@@ -134,26 +163,48 @@ def test_logged_series_equal_simulated_arrays(algo, results, files):
     assert styles == [["q1 [rad]"]]
 
 
-def test_arm_strips_follow_forward_kinematics(results, files):
-    """The arm's link strips are base -> joint 2 -> tip of the simulated q, in the vertical x-z plane."""
+def _eddm_points(q: np.ndarray, l1: float, l2: float) -> np.ndarray:
+    """Base, joint 2 and tip of the planar EDDM (q = 0 hangs down -z, positive towards +x), (n, 3, 3)."""
+    a1, a12 = q[:, 0], q[:, 0] + q[:, 1]
+    pts = np.zeros((len(q), 3, 3))
+    pts[:, 1, 0], pts[:, 1, 2] = l1 * np.sin(a1), -l1 * np.cos(a1)
+    pts[:, 2, 0] = pts[:, 1, 0] + l2 * np.sin(a12)
+    pts[:, 2, 2] = pts[:, 1, 2] - l2 * np.cos(a12)
+    return pts
+
+
+def test_eddm_links_are_the_planar_arm(results, files):
+    """The EDDM's links, drawn from MuJoCo's body positions, are base -> joint 2 -> tip in the x-z plane."""
     res = results["ctc-pid"]
     reader = rr.chunk.RrdReader(files["ctc-pid"])
     by_path = _chunks(reader, reader.recordings()[0])
-    _, _, link1 = _temporal(by_path["/arm/link1"], "LineStrips3D:strips")
-    _, _, link2 = _temporal(by_path["/arm/link2"], "LineStrips3D:strips")
-    pts = rerun_log.arm_points(res.q, res.spec.scenario.plant_params.l1, rerun_log.link2_display_length())
-    np.testing.assert_allclose(np.array([s[0] for s in link1]), pts[:, 0:2], atol=1e-6)
-    np.testing.assert_allclose(np.array([s[0] for s in link2]), pts[:, 1:3], atol=1e-6)
-    assert np.all(pts[:, :, 1] == 0.0)
+    steps, _, links = _temporal(by_path["/arm/links"], "LineStrips3D:strips")
+    np.testing.assert_array_equal(steps, np.arange(len(res.t)))
+    links = np.array(links)  # (samples, 2 links, 2 points, 3)
+    pts = _eddm_points(res.q, NOMINAL.l1, EDDM_TIP)
+    np.testing.assert_allclose(links[:, 0], pts[:, 0:2], atol=1e-6)
+    np.testing.assert_allclose(links[:, 1], pts[:, 1:3], atol=1e-6)
+    assert np.all(links[..., 1] == 0.0)
+    _, _, joints = _temporal(by_path["/arm/joints"], "Points3D:positions")
+    np.testing.assert_allclose(np.array(joints), pts, atol=1e-6)  # joint 1, joint 2, tip
 
 
-def test_arm_points_geometry():
-    """q = 0 hangs straight down, q1 = pi/2 points along +x, and the link lengths are kept."""
-    pts = rerun_log.arm_points(np.array([[0.0, 0.0], [np.pi / 2, 0.0], [0.3, -1.2]]), 0.45, 0.17)
-    np.testing.assert_allclose(pts[0, 2], [0.0, 0.0, -0.62], atol=1e-12)
-    np.testing.assert_allclose(pts[1, 2], [0.62, 0.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(np.linalg.norm(pts[:, 1] - pts[:, 0], axis=1), 0.45)
-    np.testing.assert_allclose(np.linalg.norm(pts[:, 2] - pts[:, 1], axis=1), 0.17)
+def test_eddm_geometry_is_planar_and_follows_the_lumped_set():
+    """The EDDM chain is link1 -> link2 -> tip site, planar about -y, with P1's own l1 under P1."""
+    geom = rerun_log.arm_geometry(SHORT)
+    assert geom.names == ("world", "link1", "link2", "site:tip")
+    np.testing.assert_array_equal(geom.segments, [[1, 2], [2, 3]])
+    np.testing.assert_array_equal(geom.segment_joint, [0, 1])
+    np.testing.assert_allclose(geom.normal, [0.0, -1.0, 0.0])
+    np.testing.assert_allclose(geom.up, [0.0, 0.0, 1.0])
+    q = np.array([[0.0, 0.0], [np.pi / 2, 0.0], [0.3, -1.2], [np.nan, 0.0]])
+    for scen, params in ((SHORT, NOMINAL), (Scenario(dist="Cf+P1"), P1)):
+        pts, anchors = rerun_log.arm_geometry(scen).points(q)
+        want = _eddm_points(q[:3], params.l1, EDDM_TIP)
+        np.testing.assert_allclose(pts[:3, 1:], want, atol=1e-12)
+        np.testing.assert_allclose(anchors[:3], pts[:3, 1:3], atol=1e-12)
+        assert np.isnan(pts[3]).all()
+    assert P1.l1 != NOMINAL.l1
 
 
 def test_mpc_prediction_is_logged(results, files):
@@ -163,7 +214,7 @@ def test_mpc_prediction_is_logged(results, files):
     by_path = _chunks(reader, reader.recordings()[0])
     pred = rerun_log.predicted_outputs(res)
     assert pred is not None and pred.shape[1] == 18
-    for j in (0, 1):
+    for j in range(res.n_joints):
         steps, _, strips = _temporal(by_path[f"/prediction/q{j + 1}/horizon"], "LineStrips3D:strips")
         strips = np.array([s[0] for s in strips])  # (n, N+1, 3)
         assert strips.shape == (len(res.u), 19, 3)
@@ -205,8 +256,8 @@ def test_blueprint_is_in_the_file(files):
         "arm in the vertical x-z plane [m]",
         "joint positions q and references [rad]",
         "tracking errors e = q_ref - q [rad]",
-        "joint 1 torque [N m]",
-        "joint 2 torque [N m]",
+        "joint 1 (shoulder) torque [N m]",
+        "joint 2 (elbow) torque [N m]",
         "compute time per step vs budget Tc [us]",
         "MPC prediction y(k+p|k): x = time [s], y = q [rad]",
     ):
@@ -284,3 +335,108 @@ def test_harness_imports_without_rerun_or_matplotlib():
         "sys.exit(1 if bad else 0)"
     )
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def _blueprint_view_names(reader) -> list[str]:
+    (bp,) = reader.blueprints()
+    names = []
+    for chunk in reader.stream(store=bp):
+        rb = chunk.to_record_batch()
+        if "ViewBlueprint:display_name" in rb.schema.names:
+            names += [v[0] for v in rb.column("ViewBlueprint:display_name").to_pylist() if v]
+    return names
+
+
+@pytest.mark.parametrize("algo", PANDA_ALGOS)
+def test_seven_joint_arm_logs_every_joint(algo, panda):
+    """A 7-DOF Panda run logs q, q_ref, e, u, u_applied, tau_ext and its own u_max for all 7 joints."""
+    res, path = panda[algo]
+    assert res.n_joints == 7
+    reader = rr.chunk.RrdReader(path)
+    (store,) = reader.recordings()
+    assert store.application_id == "eddm-bench-franka_emika_panda"
+    by_path = _chunks(reader, store)
+    u_max = res.spec.scenario.robot_obj.u_max
+    for i in range(7):
+        j = i + 1
+        for entity, want in (
+            (f"/position/q{j}", res.q[:, i]),
+            (f"/position/q{j}_ref", res.q_ref[:, i]),
+            (f"/error/e{j}", res.q_ref[:, i] - res.q[:, i]),
+            (f"/torque/joint{j}/computed", res.u[:, i]),
+            (f"/torque/joint{j}/applied", res.u_applied[:, i]),
+            (f"/torque/joint{j}/disturbance", res.tau_ext[:, i]),
+        ):
+            steps, _, values = _scalars(by_path[entity])
+            np.testing.assert_array_equal(steps, np.arange(len(want)), err_msg=entity)
+            np.testing.assert_array_equal(values, want, err_msg=entity)
+        _, _, limit = _scalars(by_path[f"/torque/joint{j}/u_max"])
+        np.testing.assert_array_equal(limit, [u_max[i], u_max[i]])
+        assert _static(by_path[f"/position/q{j}"], "SeriesLines:names") == [[f"q{j} [rad]"]]
+    assert "/position/q8" not in by_path
+    names = _blueprint_view_names(reader)
+    assert "franka_emika_panda in 3D [m]" in names
+    assert sorted(n for n in names if n.endswith("torque [N m]")) == [
+        f"joint {j} torque [N m]" for j in range(1, 8)
+    ]
+    if algo.startswith("mpc"):
+        N = rerun_log.predicted_outputs(res).shape[1]
+        for j in range(1, 8):
+            _, _, strips = _temporal(by_path[f"/prediction/q{j}/horizon"], "LineStrips3D:strips")
+            strips = np.array([s[0] for s in strips])
+            assert strips.shape == (len(res.u), N + 1, 3)
+            np.testing.assert_allclose(strips[:, 0, 1], res.q[:-1, j - 1], atol=1e-6)
+
+
+def test_seven_joint_arm_points_are_mujoco_body_positions(panda):
+    """The Panda's links join MuJoCo's body positions (parent -> child) at the logged q; joints: xanchor."""
+    res, path = panda["ctc-pid"]
+    robot = res.spec.scenario.robot_obj
+    plant = robot.make_plant(PlantSpec(kind="mujoco"))  # an MjModel of its own, not the logger's
+    model = plant.model
+    data = mujoco.MjData(model)
+    jids = [model.joint(name).id for name in robot.joint_names]
+    qadr = [int(model.jnt_qposadr[j]) for j in jids]
+    parent = model.body_parentid
+    chain = set()
+    for b in model.jnt_bodyid[jids]:
+        while b:
+            chain.add(int(b))
+            b = parent[b]
+    chain.add(model.body("attachment").id)  # the joint-less flange body after link7
+    reader = rr.chunk.RrdReader(path)
+    by_path = _chunks(reader, reader.recordings()[0])
+    steps, _, links = _temporal(by_path["/arm/links"], "LineStrips3D:strips")
+    _, _, joints = _temporal(by_path["/arm/joints"], "Points3D:positions")
+    np.testing.assert_array_equal(steps, np.arange(len(res.t)))
+    for k in (0, len(res.t) // 3, len(res.t) - 1):
+        data.qpos[qadr] = res.q[k]
+        mujoco.mj_kinematics(model, data)
+        want = [
+            (data.xpos[parent[b]].copy(), data.xpos[b].copy())
+            for b in sorted(chain)
+            if np.linalg.norm(data.xpos[b] - data.xpos[parent[b]]) > 1e-9
+        ]
+        assert len(want) == 6  # link0-1, 2-3, 3-4, 4-5, 6-7, 7-attachment (the others are zero length)
+        np.testing.assert_allclose(np.array(links[k]), np.array(want), atol=1e-6, err_msg=f"sample {k}")
+        tip = data.xpos[model.body("attachment").id]
+        np.testing.assert_allclose(np.array(joints[k]), np.vstack([data.xanchor[jids], tip]), atol=1e-6)
+    geom = rerun_log.arm_geometry(res.spec.scenario)
+    assert geom.normal is None and geom.tip_site is None
+
+
+def test_sweep_of_two_arms_has_a_blueprint_per_arm(results, panda, tmp_path):
+    """A sweep of the EDDM and the Panda writes each arm's blueprint once and overlays all 7 Panda joints."""
+    eddm, (arm, _) = results["ctc-pid"], panda["ctc-pid"]
+    path = tmp_path / "two.rrd"
+    with rerun_log.SweepRecorder(path) as rec:
+        rec.add(eddm)
+        rec.add(arm)
+    reader = rr.chunk.RrdReader(path)
+    apps = sorted(b.application_id for b in reader.blueprints())
+    assert apps == ["eddm-bench", "eddm-bench-franka_emika_panda", "eddm-bench-sweep"]
+    (overview,) = [s for s in reader.recordings() if s.application_id == "eddm-bench-sweep"]
+    ov = _chunks(reader, overview)
+    _, _, u7 = _scalars(ov[f"/overlay/u7/{arm.spec.run_id()}"])
+    np.testing.assert_array_equal(u7, arm.u[:, 6])
+    assert f"/overlay/q3/{eddm.spec.run_id()}" not in ov

@@ -122,11 +122,12 @@ def test_a_registered_controller_runs_like_the_papers(monkeypatch):
             u = self.kp * (ref.q[0] - x[:2]) - 40.0 * x[2:] * np.array([1.0, 0.1])
             return StepResult(np.clip(u, -np.array([200.0, 15.0]), [200.0, 15.0]), Diagnostics())
 
-    monkeypatch.setattr(registry, "_USER", {})
-    registry.register("my-pd", Pd, PdConfig)
+    registry.register("my-pd", Pd, PdConfig, replace=True)
+    monkeypatch.setattr(registry, "_ENTRIES", dict(registry._ENTRIES))
     assert "my-pd" in registry.algorithms()
     res = run(RunSpec.make("my-pd", Scenario(**SHORT), kp=300.0))
     assert res.status == "ok" and np.isfinite(res.metrics["ise"])
     assert res.spec.resolved()["controller"] == {"kp": 300.0}
     with pytest.raises(runner.ConfigError, match="paper's algorithms"):
         registry.register("ctc-pid", Pd, PdConfig)
+    registry.unregister("my-pd")

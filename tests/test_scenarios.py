@@ -5,7 +5,7 @@ import pytest
 
 from bench.scenarios import Scenario, canonical_disturbance, default_horizon, parse_delay, parse_levels
 from models.errors import ConfigError
-from models.params import NOMINAL, P1
+from models.eddm.params import NOMINAL, P1
 
 
 def test_cubic_reference_hits_levels_and_is_smooth():
@@ -32,13 +32,14 @@ def test_step_reference_jumps_at_change_times():
 
 def test_disturbances_map_to_plants_and_torques():
     """Cf and Cf+Zu use the nominal plant, Cf+P1 the P1 set; Zu adds 4 N m on joint 2 from 1.25 s."""
-    assert Scenario(dist="Cf").plant_params == NOMINAL
-    assert Scenario(dist="P1").plant_params == P1
+    assert Scenario(dist="Cf").plant_spec().lumped is None
+    assert Scenario(dist="P1").plant_spec().lumped == P1
+    assert NOMINAL != P1
     zu = Scenario(dist="Zu")
     assert zu.dist == "Cf+Zu"
-    assert zu.external_torque(1.245) == (0.0, 0.0)
-    assert zu.external_torque(1.25) == (0.0, 4.0)
-    assert Scenario(dist="Cf").external_torque(2.0) == (0.0, 0.0)
+    assert tuple(zu.external_torque(1.245)) == (0.0, 0.0)
+    assert tuple(zu.external_torque(1.25)) == (0.0, 4.0)
+    assert tuple(Scenario(dist="Cf").external_torque(2.0)) == (0.0, 0.0)
     assert Scenario(dist="payload:1.5").payload[0] == 1.5
 
 

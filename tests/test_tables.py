@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from bench.claims import check_claims
+from bench.paper.claims import check_claims
 from bench.paper import TABLES_PATH, paper_cells, paper_grid, paper_tables
 from bench.tables import format_csv, format_markdown
 from tests.conftest import SHARED_TABLES
@@ -77,3 +77,25 @@ def test_missing_results_are_shown_not_invented():
     text = format_markdown({}, None)
     assert "0/84 within ±10 %" in text and "84 cells missing" in text
     assert "not evaluated" in text
+
+
+def test_peers_table_pairs_each_peer_with_ours():
+    """The peers table puts a peer beside our controller of the same scenario and options, with the relative ISE."""
+    import pytest
+
+    pytest.importorskip("casadi", reason="the peers need the 'peers' extra: pip install -e '.[peers]'")
+    from bench.results import row_from_result
+    from bench.runner import RunSpec, run
+    from bench.scenarios import Scenario
+    from bench.tables import format_peers_markdown, peer_records
+
+    sc = Scenario(dist="Cf+Zu", t_end=0.5, t_changes=(0.15,), levels=((0, 0), (0.4, 0.3)), zu_time=0.3)
+    rows = {}
+    for algo in ("mpc-no", "casadi-sqp"):
+        row = row_from_result(run(RunSpec.make(algo, sc, tol=1e-10) if algo == "mpc-no" else RunSpec.make(algo, sc)))
+        rows[row["run_id"]] = row
+    (rec,) = peer_records(rows)
+    assert rec["peer"] == "casadi-sqp" and rec["ours"] == "mpc-no"
+    assert abs(rec["rel"]) < 1e-3 and rec["within"] is True
+    text = format_peers_markdown([rec])
+    assert "| casadi-sqp |" in text and "1 of 1 peer runs within" in text

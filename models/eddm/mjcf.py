@@ -33,9 +33,9 @@ import mujoco
 import numpy as np
 
 from models.errors import ConfigError, EddmError
-from models.params import GRAVITY, NOMINAL, P1, LumpedParams, with_payload
+from models.eddm.params import GRAVITY, NOMINAL, P1, LumpedParams, with_payload
 
-MODEL_PATH = Path(__file__).resolve().parent / "eddm.xml"
+MODEL_PATH = Path(__file__).resolve().parents[1] / "eddm.xml"
 """The nominal MJCF file, shipped beside this module."""
 
 M1_DEFAULT = 23.9  # [kg]

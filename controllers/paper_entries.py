@@ -1,0 +1,94 @@
+"""The registry entries of the paper's five controllers, with their per-scenario defaults."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from controllers import defaults as D
+from controllers.registry import DELAY_MODEL, INTERNAL_REFERENCE, PREDICTIVE, Context, Entry
+
+T_REF_STEP = 0.95
+"""Internal-reference parameter for step references (Table 2, Fig. 7)."""
+
+
+def _is_eddm(ctx: Context) -> bool:
+    return ctx.robot_key == "eddm"
+
+
+def mpc_defaults(ctx: Context, options: dict[str, Any]) -> dict[str, Any]:
+    """N from Tc, T_ref = 0.95 for steps, the delay modelled unless ``delay_aware`` is false, weights.
+
+    The weights are the paper's on the EDDM and derived from the arm otherwise
+    (:func:`controllers.defaults.mpc_weights`).
+    """
+    from models.validation import check_flag
+
+    opts = dict(options)
+    opts.setdefault("N", D.default_horizon(ctx.Tc))
+    if ctx.ref == "step":
+        opts.setdefault("t_ref", T_REF_STEP)
+    aware = check_flag("delay_aware", opts.pop("delay_aware", True))
+    opts.setdefault("delay", ctx.delay if aware else 0)
+    if not _is_eddm(ctx) and ("psi" not in opts or "lam" not in opts):
+        N = opts["N"] if isinstance(opts["N"], int) else D.default_horizon(ctx.Tc)
+        psi, lam = D.mpc_weights(ctx.robot, ctx.Tc, N, ctx.q0)
+        opts.setdefault("psi", psi)
+        opts.setdefault("lam", lam)
+    if not _is_eddm(ctx):
+        opts.setdefault("v_smoothing", D.V_SMOOTHING)
+    return opts
+
+
+def ctc_defaults(ctx: Context, options: dict[str, Any]) -> dict[str, Any]:
+    """The paper's tuning on the EDDM; ALPHA rad/s on every joint of any other arm."""
+    opts = dict(options)
+    if not _is_eddm(ctx):
+        opts.setdefault("alpha", (D.ALPHA,) * ctx.robot.n)
+    return opts
+
+
+def ctc2dof_defaults(ctx: Context, options: dict[str, Any]) -> dict[str, Any]:
+    """The paper's tuning on the EDDM; ALPHA_2DOF rad/s on every joint of any other arm."""
+    opts = dict(options)
+    if not _is_eddm(ctx):
+        opts.setdefault("alpha", (D.ALPHA_2DOF,) * ctx.robot.n)
+    return opts
+
+
+def _mpc(cls_name: str):  # noqa: ANN202 - a lazy factory
+    def factory(config, Tc, robot):  # noqa: ANN001, ANN202
+        from controllers import mpc
+
+        return getattr(mpc, cls_name)(config, Tc, robot)
+
+    return factory
+
+
+def _ctc(cls_name: str):  # noqa: ANN202
+    def factory(config, Tc, robot):  # noqa: ANN001, ANN202
+        from controllers import ctc
+
+        return getattr(ctc, cls_name)(config, Tc, robot)
+
+    return factory
+
+
+def entries() -> list[Entry]:
+    """MPC-NO, MPC-NPLn, MPC-NPLa, CTC-PID, CTC-PID2dof."""
+    from controllers.ctc import CtcPid2dofConfig, CtcPidConfig
+    from controllers.mpc.config import MpcConfig
+
+    mpc_caps = frozenset({PREDICTIVE, DELAY_MODEL, INTERNAL_REFERENCE, "paper", "mpc"})
+    extra = {"delay_aware": (bool,)}
+    return [
+        Entry("mpc-no", _mpc("MpcNO"), MpcConfig, mpc_defaults, mpc_caps, extra,
+              "MPC-NO: nonlinear optimisation (7) by Gauss-Newton SQP"),
+        Entry("mpc-npln", _mpc("MpcNPLn"), MpcConfig, mpc_defaults, mpc_caps, extra,
+              "MPC-NPLn: nonlinear prediction, linearisation, QP (23)"),
+        Entry("mpc-npla", _mpc("MpcNPLa"), MpcConfig, mpc_defaults, mpc_caps, extra,
+              "MPC-NPLa: analytic (24) or K1 (30)-(31), trimmed"),
+        Entry("ctc-pid", _ctc("CtcPid"), CtcPidConfig, ctc_defaults, frozenset({"paper", "ctc"}), {},
+              "CTC-PID (40), triple-pole tuning"),
+        Entry("ctc-pid2dof", _ctc("CtcPid2dof"), CtcPid2dofConfig, ctc2dof_defaults,
+              frozenset({"paper", "ctc"}), {}, "CTC-PID2dof: CTC-PID behind a first-order prefilter"),
+    ]

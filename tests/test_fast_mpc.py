@@ -1,0 +1,212 @@
+"""The MPC's compiled path (controllers/mpc/compiled.py, models/fast/mpc.py) equals the reference path."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from controllers.base import Reference  # noqa: E402
+from controllers.mpc import MpcConfig, MpcNO, MpcNPLa, MpcNPLn  # noqa: E402
+from controllers.mpc.prediction import Prediction  # noqa: E402
+from controllers.mpc.problem import Layout  # noqa: E402
+from models.eddm.analytic import EddmModel  # noqa: E402
+from models.eddm.params import NOMINAL  # noqa: E402
+from models.fast import mpc as fm  # noqa: E402
+
+TC = 0.005  # [s]
+U_MAX = np.array(NOMINAL.u_max)  # [N m]
+GI = "goldfarb-idnani"
+
+
+def _ref(q, N: int = 18) -> Reference:
+    Q = np.tile(np.asarray(q, dtype=float), (N + 1, 1))
+    Q[:, 0] += np.linspace(0.0, 0.05, N + 1)  # a moving reference on joint 1
+    return Reference(Q, np.zeros_like(Q), np.zeros_like(Q))
+
+
+def _instances(seed: int, count: int):
+    """Random state, previous torque within the limits and a reference nearby (some far: limits active)."""
+    rng = np.random.default_rng(seed)
+    for i in range(count):
+        x = np.concatenate([rng.uniform(-1.5, 1.5, 2), rng.uniform(-2.0, 2.0, 2)])
+        u_prev = rng.uniform(-0.6, 0.6, 2) * U_MAX
+        reach = 0.05 if i % 2 else 0.8
+        yield x, u_prev, x[:2] + rng.uniform(-reach, reach, 2)
+
+
+def _pair(cls, **cfg):
+    return cls(MpcConfig(kernel="python", **cfg)), cls(MpcConfig(kernel="compiled", **cfg))
+
+
+CONFIGS = [
+    (MpcNPLa, {}),
+    (MpcNPLa, {"nrlin": 5}),
+    (MpcNPLa, {"npla_gain": "solve", "delay": 2, "du_max": (40.0, 2.0)}),
+    (MpcNPLa, {"t_ref": 0.9, "Nu": 3}),
+    (MpcNPLn, {"solver": GI}),
+    (MpcNPLn, {"solver": GI, "delay": 1, "du_max": (30.0, 3.0)}),
+    (MpcNPLn, {"solver": GI, "y_max": (1.6, 1.6), "y_min": (-1.6, -1.6)}),
+    (MpcNPLn, {}),
+    (MpcNPLn, {"solver": "daqp", "Nu": 3}),
+    (MpcNO, {"tol": 1e-12}),
+]
+
+
+@pytest.mark.parametrize(("cls", "cfg"), CONFIGS, ids=lambda v: getattr(v, "name", None) or str(v))
+def test_one_step_equals_the_reference_path(cls, cfg):
+    """From the same state, history and reference, torque, plan, prediction and cost agree to 1e-12."""
+    if cfg.get("solver") == "daqp":
+        pytest.importorskip("daqp")
+    for x, u_prev, target in _instances(11, 24):
+        ref = _ref(target)
+        results = []
+        for ctrl in _pair(cls, **cfg):
+            assert ctrl.kernel in ("python", "compiled")
+            ctrl.reset(x, u_prev)
+            ctrl.step(x, ref)  # v(k) from a second sample
+            results.append((ctrl.step(x + 1e-4, ref), ctrl.last_plan))
+        (a, pa), (b, pb) = results
+        np.testing.assert_allclose(b.u, a.u, rtol=1e-12, atol=1e-10)
+        np.testing.assert_allclose(pb, pa, rtol=1e-12, atol=1e-10)
+        np.testing.assert_allclose(b.diagnostics.predicted, a.diagnostics.predicted, rtol=1e-12, atol=1e-14)
+        assert b.diagnostics.cost == pytest.approx(a.diagnostics.cost, rel=1e-10, abs=1e-16)
+        assert b.diagnostics.active == a.diagnostics.active
+        assert (
+            b.diagnostics.status == a.diagnostics.status and b.diagnostics.fallback == a.diagnostics.fallback
+        )
+
+
+@pytest.mark.parametrize("cfg", [{}, {"delay": 1, "du_max": (30.0, 3.0)}, {"y_max": (1.6, 1.6)}])
+def test_fused_mpc_no_reaches_the_reference_optimum(cfg):
+    """The fused SQP (compiled QP) and the Python SQP on the same QP solver reach the same optimum of (7).
+
+    MPC-NO's cost is flat at its optimum: its line search compares merits that differ by rounding,
+    so two exact implementations stop at points up to ~1e-6 N m apart with costs equal to 1e-8
+    (test_closed_loop_equals_the_reference_path checks the default, proxsuite path bit for bit; the
+    pieces, rollouts, sensitivities and QP, are checked to 1e-12 in test_fast_eddm and test_fast_qp).
+    """
+    for x, u_prev, target in _instances(12, 24):
+        ref = _ref(target)
+        outs = []
+        for ctrl in _pair(MpcNO, solver=GI, tol=1e-10, **cfg):
+            ctrl.reset(x, u_prev)
+            ctrl.step(x, ref)
+            outs.append(ctrl.step(x + 1e-4, ref))
+        a, b = outs
+        assert b.diagnostics.status == a.diagnostics.status
+        assert b.diagnostics.cost == pytest.approx(a.diagnostics.cost, rel=1e-8, abs=1e-15)
+        np.testing.assert_allclose(b.u, a.u, rtol=0, atol=2e-6)
+        assert b.diagnostics.active == a.diagnostics.active
+
+
+class _Plant:
+    """The analytic model at Tp = 0.1 ms with a constant extra torque (the reference's EulerPlant of
+    test_mpc)."""
+
+    def __init__(self, tau=(2.0, 0.5)):
+        self.model = EddmModel(NOMINAL, 1e-4)
+        self.x = (0.0, 0.0, 0.0, 0.0)
+        self.tau = tau
+
+    def step(self, u):
+        q1, q2, w1, w2 = self.x
+        u1, u2 = float(u[0]) + self.tau[0], float(u[1]) + self.tau[1]
+        for _ in range(50):
+            q1, q2, w1, w2 = self.model.step(q1, q2, w1, w2, u1, u2)
+        self.x = (q1, q2, w1, w2)
+        return np.array(self.x)
+
+
+def _closed_loop(ctrl, samples: int = 150):
+    N = ctrl.horizon
+    t = np.arange(samples + N + 1) * TC
+    s = np.clip((t - 0.15) / 0.5, 0.0, 1.0)[:, None]
+    q_ref = np.array([1.13, 1.10]) * (3 * s**2 - 2 * s**3)
+    plant = _Plant()
+    x = np.zeros(4)
+    ctrl.reset(x, np.zeros(2))
+    us = []
+    for k in range(samples):
+        Q = q_ref[k : k + N + 1]
+        us.append(ctrl.step(x, Reference(Q, 0 * Q, 0 * Q)).u)
+        x = plant.step(us[-1])
+    return np.array(us)
+
+
+@pytest.mark.parametrize(
+    ("cls", "cfg"),
+    [
+        (MpcNPLa, {}),
+        (MpcNPLa, {"nrlin": 10}),
+        (MpcNPLn, {}),
+        (MpcNPLn, {"solver": GI, "delay": 1}),
+        (MpcNO, {}),
+    ],
+    ids=["npla", "k1", "npln-proxsuite", "npln-gi-delay", "no-proxsuite"],
+)
+def test_closed_loop_equals_the_reference_path(cls, cfg):
+    """150 closed-loop samples with the cubic move: the torques of both paths agree to 1e-11 of the limits."""
+    a, b = (_closed_loop(c) for c in _pair(cls, **cfg))
+    np.testing.assert_allclose(b, a, rtol=0, atol=1e-11 * U_MAX.max())
+    if cls is MpcNO:  # its line search sees every rounding: the compiled pieces keep numpy's arithmetic
+        np.testing.assert_array_equal(b, a)
+
+
+@pytest.mark.parametrize("d", [0, 1, 3])
+@pytest.mark.parametrize("Nu", [1, 2, 3])
+def test_condense_equals_the_reference_linearisation(d, Nu):
+    """M (21), M' Psi, G and K1 of the kernel equal Prediction.linearise's to 1e-12 relative."""
+    cfg = MpcConfig(delay=d, Nu=Nu, kernel="python")
+    lay = Layout(cfg, 2, U_MAX)
+    model = EddmModel(NOMINAL, TC)
+    pred = Prediction(model, lay, k1=True)
+    rng = np.random.default_rng(d + 10 * Nu)
+    x = np.concatenate([rng.uniform(-1.0, 1.0, 2), rng.uniform(-2.0, 2.0, 2)])
+    u = tuple(rng.uniform(-0.5, 0.5, 2) * U_MAX)
+
+    class _Prob:
+        xs, k, committed = tuple(x), 0, [u] * (d + 1)
+
+    pred.linearise(_Prob)
+    A, B = model.jacobians(x, u)
+    nN, nv = 2 * cfg.N, 2 * Nu
+    out = (np.empty((nN, nv)), np.empty((nv, nv)), np.empty((nv, nN)), np.empty((2, nN)))
+    fm.condense(A, B, d, cfg.N, Nu, lay.psi, lay.lam, True, *out)
+    for mine, theirs in zip(out, (pred.M, pred.G, pred.MtPsi, pred.K1), strict=True):
+        np.testing.assert_allclose(mine, theirs, rtol=1e-12, atol=1e-12 * np.abs(theirs).max())
+
+
+def test_last_problem_and_history_match_the_reference():
+    """The fused path's last_problem (x, v(k), reference, free trajectory, history) is the reference's."""
+    x = np.array([0.3, 0.8, 0.5, -1.0])
+    probs = []
+    for ctrl in _pair(MpcNPLa, delay=2):
+        ctrl.reset(x, np.array([20.0, 1.0]))
+        ctrl.history.rows = [(0.0, 0.0), (10.0, 1.0), (20.0, -1.0)]
+        ctrl.step(x, _ref((0.4, 0.9)))
+        ctrl.step(x + 1e-3, _ref((0.4, 0.9)))
+        probs.append(ctrl.last_problem)
+        assert ctrl.history.rows[-1] == tuple(ctrl.last_plan[:2] + np.array(probs[-1].up))
+    a, b = probs
+    assert b.k == a.k and b.xs == a.xs and b.v == a.v
+    np.testing.assert_allclose(np.array(b.committed), np.array(a.committed), rtol=1e-13)
+    np.testing.assert_allclose(b.up, a.up, rtol=1e-13)
+    np.testing.assert_array_equal(b.Yref, a.Yref)
+    np.testing.assert_allclose(b.Y0, a.Y0, rtol=1e-13)
+
+
+@pytest.mark.parametrize("cls", [MpcNPLa, MpcNPLn, MpcNO])
+def test_a_failed_fused_optimiser_goes_down_the_python_chain(cls):
+    """A NaN state makes the fused optimiser fail: the Python stages follow and u(k-1) is held, as on the
+    reference."""
+    cfg = {} if cls is MpcNPLa else {"solver": GI}
+    outs = []
+    for ctrl in _pair(cls, **cfg):
+        ctrl.reset(np.zeros(4), np.array([5.0, 1.0]))
+        outs.append(ctrl.step(np.array([np.nan, 0.0, 0.0, 0.0]), _ref((0.1, 0.1))))
+    a, b = outs
+    np.testing.assert_array_equal(b.u, [5.0, 1.0])
+    assert b.diagnostics.status == "hold" and b.diagnostics.fallback.startswith("hold u(k-1)")
+    assert b.diagnostics.degraded and a.diagnostics.degraded

@@ -1,0 +1,146 @@
+"""The compiled QP pieces (models/fast/qp.py): Goldfarb-Idnani solver, polish system, answer check."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from controllers.mpc import MpcConfig  # noqa: E402
+from controllers.mpc.problem import Layout  # noqa: E402
+from controllers.qp import GoldfarbIdnani, ProxsuiteDense, QpSolveError, make_backend, polish  # noqa: E402
+from models.fast import qp as fq  # noqa: E402
+
+
+def _random_qp(rng: np.random.Generator):
+    """A strictly convex QP with two-sided rows and boxes, some bounds infinite, H scaled over 7 decades."""
+    n = int(rng.integers(1, 9))
+    m = int(rng.integers(0, 12))
+    A = rng.standard_normal((n, n))
+    H = (A @ A.T + 0.1 * np.eye(n)) * 10.0 ** rng.uniform(-5.0, 2.0)
+    g = rng.standard_normal(n) * 10.0 ** rng.uniform(-3.0, 1.0)
+    C = rng.standard_normal((m, n))
+    lo = rng.uniform(-2.0, -0.01, m)
+    hi = rng.uniform(0.01, 2.0, m)
+    lo[rng.random(m) < 0.3] = -np.inf
+    hi[rng.random(m) < 0.3] = np.inf
+    lb = np.where(rng.random(n) < 0.5, -np.inf, rng.uniform(-1.0, -0.01, n))
+    ub = np.where(rng.random(n) < 0.5, np.inf, rng.uniform(0.01, 1.0, n))
+    return H, g, C, lo, hi, lb, ub
+
+
+def _kkt_residual(H, g, C, lo, hi, lb, ub, x):
+    """Largest violation of the KKT conditions at x, with the multipliers fitted on its active set."""
+    n = len(x)
+    A = np.vstack([C, np.eye(n)])
+    l = np.concatenate([lo, lb])
+    u = np.concatenate([hi, ub])
+    Ax = A @ x
+    scale = 1.0 + np.abs(np.concatenate([l[np.isfinite(l)], u[np.isfinite(u)], [0.0]])).max()
+    feas = max(0.0, float(np.max(l - Ax, initial=0.0)), float(np.max(Ax - u, initial=0.0))) / scale
+    tol = 1e-9 * scale
+    act_u = np.isfinite(u) & (Ax >= u - tol)
+    act_l = np.isfinite(l) & (Ax <= l + tol)
+    N = np.vstack([A[act_u], -A[act_l]]).T  # columns: outward normals of the active constraints
+    grad = H @ x + g
+    if N.shape[1] == 0:
+        return feas, float(np.abs(grad).max()) / (1.0 + np.abs(g).max()), 0.0
+    lam = np.linalg.lstsq(N, -grad, rcond=None)[0]
+    stat = float(np.abs(grad + N @ lam).max()) / (1.0 + np.abs(g).max() + np.abs(H).max())
+    return feas, stat, float(max(0.0, -lam.min())) / (1.0 + np.abs(lam).max())
+
+
+def test_goldfarb_idnani_meets_the_kkt_conditions():
+    """On 2000 random strictly convex QPs the answer is feasible and stationary with non-negative
+    multipliers."""
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        H, g, C, lo, hi, lb, ub = _random_qp(rng)
+        x = np.empty(len(g))
+        status, _ = fq.gi_solve(H, g, C, lo, hi, lb, ub, x)
+        assert status == fq.GI_OK
+        feas, stat, dual = _kkt_residual(H, g, C, lo, hi, lb, ub, x)
+        assert feas <= 1e-10 and stat <= 1e-8 and dual <= 1e-8, (feas, stat, dual)
+
+
+def test_goldfarb_idnani_agrees_with_proxsuite():
+    """The compiled solver and the polished proxsuite answer agree to 1e-9 relative (one optimum)."""
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        H, g, C, lo, hi, lb, ub = _random_qp(rng)
+        ref = ProxsuiteDense(len(g), len(lo)).solve(H, g, C, lo, hi, lb, ub).x
+        x = GoldfarbIdnani(len(g), len(lo)).solve(H, g, C, lo, hi, lb, ub).x
+        assert np.abs(x - ref).max() <= 1e-7 * (1.0 + np.abs(ref).max())
+
+
+def test_goldfarb_idnani_reports_bad_data_and_infeasibility():
+    """Non-finite data and contradictory bounds give a status code, and the backend raises QpSolveError."""
+    H, g = np.eye(2), np.ones(2)
+    C = np.ones((1, 2))
+    x = np.empty(2)
+    assert (
+        fq.gi_solve(H, np.array([np.nan, 1.0]), C, np.zeros(1), np.ones(1), -np.ones(2), np.ones(2), x)[0]
+        == fq.GI_BAD_DATA
+    )
+    # x1 + x2 >= 5 with |x_i| <= 1: infeasible
+    status, _ = fq.gi_solve(H, g, C, np.array([5.0]), np.array([np.inf]), -np.ones(2), np.ones(2), x)
+    assert status == fq.GI_INFEASIBLE
+    with pytest.raises(QpSolveError, match="goldfarb-idnani: infeasible"):
+        GoldfarbIdnani(2, 1).solve(H, g, C, np.array([5.0]), np.array([np.inf]), -np.ones(2), np.ones(2))
+
+
+def test_polish_system_gives_the_reference_polish_bit_for_bit():
+    """ProxsuiteDense's compiled polish (kernel-built KKT system, numpy's solve) equals controllers.qp.polish
+    exactly."""
+    rng = np.random.default_rng(2)
+    backend = make_backend("proxsuite", 8, 12, compiled=True)
+    checked = 0
+    for _ in range(300):
+        H, g, C, lo, hi, lb, ub = _random_qp(rng)
+        n, m = len(g), len(lo)
+        px = ProxsuiteDense(n, m)
+        px.solve(H, g, C, lo, hi, lb, ub)
+        res = px._qp.results
+        d = 1.0 / np.sqrt(np.diagonal(H))
+        Hs, gs, Cs = H * d[:, None] * d, g * d, C * d
+        comp = make_backend("proxsuite", n, m, compiled=True)
+        a = polish(Hs, gs, Cs, lo, hi, lb / d, ub / d, res.x, res.z)
+        b = comp._polish(Hs, gs, Cs, lo, hi, lb / d, ub / d, res.x, res.z)
+        np.testing.assert_array_equal(a, b)
+        checked += bool(np.any(res.z != 0.0))
+    assert checked > 50 and backend.name == "proxsuite"
+
+
+@pytest.mark.parametrize("soft", [False, True])
+def test_compiled_answer_check_gives_the_same_verdicts(soft):
+    """Layout.check_answer's kernel raises exactly when, and with the message that, the Python check does."""
+    cfg = MpcConfig(y_max=(1.0, 1.0), y_min=(-1.0, -1.0)) if soft else MpcConfig(du_max=(30.0, 3.0))
+    lay_py = Layout(cfg, 2, np.array([200.0, 15.0]), "python")
+    lay_c = Layout(cfg, 2, np.array([200.0, 15.0]), "compiled")
+    rng = np.random.default_rng(3)
+    nq, n_in = lay_py.qp_n, lay_py.qp_n_in
+    verdicts = set()
+    for _ in range(400):
+        A = rng.standard_normal((nq, nq))
+        H = A @ A.T + 0.5 * np.eye(nq)
+        g = rng.standard_normal(nq)
+        C = lay_py.Cqp.copy()
+        C[lay_py.nv :, : lay_py.nv] = rng.standard_normal((n_in - lay_py.nv, lay_py.nv)) * 1e-3
+        lo = np.full(n_in, -1.0)
+        hi = np.full(n_in, 1.0)
+        x = rng.standard_normal(nq) * rng.choice([1e-3, 1.0, 100.0])
+        if soft:
+            x[lay_py.nv :] = np.abs(x[lay_py.nv :])
+        if rng.random() < 0.05:
+            x[0] = np.nan
+        outcome = []
+        for lay in (lay_py, lay_c):
+            try:
+                lay.check_answer(x, H, g, C, lo, hi)
+                outcome.append("ok")
+            except QpSolveError as exc:
+                outcome.append(str(exc))
+        assert outcome[0] == outcome[1]
+        verdicts.add(outcome[0].split(" by ")[0].split(" (objective")[0])
+    assert len(verdicts) >= 3
