@@ -517,11 +517,25 @@ def _cmd_perf_peers(a: argparse.Namespace) -> int:
     rows = pc.peers_table(base, repeats=a.timed_runs if a.timed_runs > 1 else 3, only=a.only, refs=refs,
                           options=opts, progress=not a.json)  # fmt: skip
     goals = pc.targets(rows, refs[0])
+    arm_rows: list[dict] = []
+    why = None if a.no_arms else pc.arms_available()
+    if not a.no_arms and why is None:
+        arm_rows = pc.run_arm_cases(repeats=a.timed_runs if a.timed_runs > 1 else 3)
+        goals += pc.arm_targets(arm_rows)
+    grid = None
+    if a.grid:
+        grid = pc.grid_wall_time(jobs=2, repeats=a.timed_runs)
+        goals.append(pc.grid_target(grid))
     if a.json:
-        print(json.dumps(rows, indent=1, default=float))
+        out = {"peers": rows, "arms": arm_rows, "grid": grid, "targets": goals}
+        print(json.dumps(out, indent=1, default=float))
         return 0
     print(f"{base.label()}; median and p99 per step [us], pooled over the interleaved rounds\n")
     print(pc.format_peers(rows))
+    if arm_rows:
+        print(pc.format_rows(arm_rows))
+    elif why:
+        print(f"(the Panda at 1 kHz is not timed: {why})")
     print(pc.format_targets(goals))
     total = sum(compile_s.values())
     print(f"Kernels' first call (compile or disk-cache load), not in the figures: {total:.2f} s")
@@ -672,7 +686,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--repeats", type=int, default=5, help="plant benchmark repeats")
     f.add_argument("--samples", type=int, default=2000, help="controller steps per algorithm (>= 100)")
     f.add_argument("--timed-runs", type=int, default=1, help="timed runs per controller; the fastest is kept")
-    f.add_argument("--no-arms", action="store_true", help="skip the 7-DOF Panda at Tc = 1 ms")
+    f.add_argument(
+        "--no-arms", action="store_true",
+        help="skip the 7-DOF Panda at Tc = 1 ms (with --peers: its MPC cases and their 1 kHz targets)",
+    )
     f.add_argument("--json", action="store_true", help="print the controller rows as JSON")
     f.add_argument(
         "--peers", action="store_true",
@@ -690,7 +707,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--Nu", type=int, default=None, help="--peers: MPC control horizon (default 2)")
     f.add_argument(
         "--grid", action="store_true",
-        help="also time the paper grid (74 runs, 2 jobs) on the python and the compiled kernels",
+        help="also time the paper grid (74 runs, 2 jobs) on the python and the compiled kernels "
+        "(with --peers: and check the throughput target)",
     )
     f.set_defaults(func=_cmd_perf)
     v = sub.add_parser("view", help="open a .rrd recording in the Rerun viewer")

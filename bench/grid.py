@@ -34,8 +34,18 @@ SCENARIO_KEYS: dict[str, tuple[type, ...]] = {
     "zu_time": (float, int),
     "zu_joint": (int,),
     "payload_distance": (float, int),
+    "delay_source": (str,),
+    "compute_scale": (float, int),
+    "delay_trace": (str,),
 }
-"""Scenario keys a grid may set, with their TOML types (zu_joint counts from 1, as on the CLI)."""
+"""Scenario keys a grid may set, with their TOML types (zu_joint counts from 1, as on the CLI).
+
+The real-time keys are those of ``bench run``: ``delay_source`` is ``"fixed"`` (the sample delay
+``delay``, the default), ``"measured"`` (``--delay measured``: each torque acts after its own
+measured compute time, so the run is not deterministic) or ``"trace"``; ``delay_trace`` is the
+file of compute times [us] of the trace mode (``--delay-trace``; relative to the working
+folder, and giving it alone selects the trace mode, as on the CLI); ``compute_scale`` in
+(0, 1e6] multiplies the compute times of either real-time mode (``--compute-scale``)."""
 TOP_KEYS = {"name", "base", "sweep", "runs"}
 
 GRID_TEMPLATE = """\
@@ -52,6 +62,10 @@ algo = ["mpc-npln", "mpc-npla"]
 dist = ["Cf+Zu", "Cf+P1"]       # Cf | Cf+Zu | Cf+P1 | payload:KG
 Nu = [1, 2, 3]
 delay = [0, "Tc"]
+
+# delay_source = "trace"       # real-time mode: fixed (default) | measured | trace,
+# delay_trace = "times.txt"     #   with the trace's compute times [us] and an optional
+# compute_scale = 2.0           #   factor on them (0, 1e6]
 
 # [[runs]]                      # and/or explicit runs, each overriding [base]
 # algo = "ctc-pid"
@@ -114,9 +128,11 @@ def spec_from_values(values: dict[str, Any], where: str = "run") -> RunSpec:
             if not 1 <= j <= robot.n:
                 raise ConfigError(f"zu_joint: must be a joint number in [1, {robot.n}] for {robot.key}, got {j}")
             kwargs["zu_joint"] = j - 1
-        for key in ("t_move", "t_end", "zu_torque", "zu_time", "payload_distance"):
+        for key in ("t_move", "t_end", "zu_torque", "zu_time", "payload_distance", "compute_scale"):
             if key in scen:
                 kwargs[key] = _float(scen.pop(key))  # the Scenario checks the range
+        if "delay_trace" in scen and "delay_source" not in scen:
+            scen["delay_source"] = "trace"  # as --delay-trace on the CLI
         if "dist" not in scen and not robot.is_eddm:
             scen["dist"] = "nominal"
     except ConfigError as exc:

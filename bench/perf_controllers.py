@@ -237,6 +237,19 @@ def run_all(samples: int = 2000, repeats: int = 1, arms: bool = True) -> list[di
     return rows
 
 
+def run_arm_cases(samples: int = 2500, repeats: int = 3) -> list[dict]:
+    """The Panda's MPC cases with a target (ARM_CASES), each timed as :func:`run_all` times it; [] when
+    the Panda cannot be loaded."""
+    if arms_available() is not None:
+        return []
+    compile_seconds()
+    return [
+        _time(label, RunSpec.make(algo, arm_scenario(samples), **options), target, repeats)
+        for label, algo, options, target in ARM_CASES
+        if math.isfinite(target) and _have(options)
+    ]
+
+
 def format_rows(rows: list[dict], compile_s: dict[str, float] | None = None) -> str:
     """A Markdown table of ``run_all`` rows (times in us), with the Fig. 2 critical paths (medians)."""
     head = (
@@ -516,28 +529,102 @@ def targets(rows: list[dict], ref: str = "cubic") -> list[dict]:
     return out
 
 
+ARM_TARGET_MEDIAN_US = 200.0
+ARM_TARGET_P99_US = 1000.0
+"""Real time at 1 kHz on one core: the Panda's MPC-NPLn and MPC-NO median and p99 per step [us]."""
+GRID_TARGET = 0.5
+"""The paper grid's wall time on the compiled kernels, as a fraction of the reference (python) path's."""
+
+
+def arm_targets(rows: list[dict]) -> list[dict]:
+    """The 1 kHz Panda targets from :func:`run_all`'s Panda rows: for MPC-NPLn and MPC-NO, their fastest
+    variant's median (<= 200 us) and p99 (<= 1 ms) per step. A missing case gives NaN and met None."""
+    out = []
+    for algo, name in (("mpc-npln", "MPC-NPLn"), ("mpc-no", "MPC-NO")):
+        cands = [
+            r for r in rows if r.get("algo") == algo and r.get("Tc") == 0.001 and r.get("robot", "") != "eddm"
+        ]
+        best = min(cands, key=lambda r: r["median_us"]) if cands else None
+        label = best["controller"] if best else f"panda 1 kHz {algo}"
+        bounds = (("median_us", ARM_TARGET_MEDIAN_US, "median"), ("p99_us", ARM_TARGET_P99_US, "p99"))
+        for key, bound, what in bounds:
+            value = float(best[key]) if best else math.nan
+            out.append(
+                {
+                    "name": f"Panda at Tc = 1 ms: {name} (fastest backend) {what} <= {bound:g} us",
+                    "ours": label,
+                    "theirs": "-",
+                    "ours_us": value,
+                    "theirs_us": math.nan,
+                    "kind": "absolute",
+                    "value": value,
+                    "bound": bound,
+                    "met": None if math.isnan(value) else bool(value <= bound),
+                }
+            )
+    return out
+
+
+def grid_target(g: dict[str, Any]) -> dict:
+    """The throughput target from :func:`grid_wall_time`: compiled wall time <= 1/2 of the python path's."""
+    value = float(g["compiled_s"]) / float(g["python_s"])
+    return {
+        "name": f"Paper grid ({g['runs']} runs, {g['jobs']} jobs) wall time "
+        f"<= {GRID_TARGET:g} of the reference path's",
+        "ours": "compiled [s]",
+        "theirs": "python [s]",
+        "ours_us": float(g["compiled_s"]),
+        "theirs_us": float(g["python_s"]),
+        "kind": "fraction",
+        "value": value,
+        "bound": GRID_TARGET,
+        "met": bool(value <= GRID_TARGET),
+    }
+
+
 def format_targets(items: list[dict]) -> str:
-    """The targets table in Markdown."""
+    """The targets table in Markdown (the grid's row gives seconds, not microseconds)."""
     head = "| target | ours [us] | theirs [us] | value | bound | met |\n|---|---:|---:|---:|---:|:-:|\n"
     lines = []
     for t in items:
-        kind = "x" if t["kind"] == "speedup" else ""
-        bound = {"speedup": f">= {t['bound']:g}x", "fraction": f"<= {t['bound']:.3f}"}.get(t["kind"], "-")
+        kind = {"speedup": "x", "absolute": " us"}.get(t["kind"], "")
+        bound = {
+            "speedup": f">= {t['bound']:g}x",
+            "fraction": f"<= {t['bound']:.3f}",
+            "absolute": f"<= {t['bound']:g} us",
+        }.get(t["kind"], "-")
         met = {True: "yes", False: "NO", None: "-"}[t["met"]]
+        theirs = "-" if math.isnan(t["theirs_us"]) else f"{t['theirs_us']:.1f}"
+        value = f"{t['value']:.1f}" if t["kind"] == "absolute" else f"{t['value']:.3f}"
         lines.append(
-            f"| {t['name']} ({t['ours']} vs {t['theirs']}) | {t['ours_us']:.1f} | {t['theirs_us']:.1f} | "
-            f"{t['value']:.3f}{kind} | {bound} | {met} |"
+            f"| {t['name']} ({t['ours']} vs {t['theirs']}) | {t['ours_us']:.1f} | {theirs} | "
+            f"{value}{kind} | {bound} | {met} |"
         )
     return head + "\n".join(lines) + "\n"
 
 
-def grid_wall_time(jobs: int = 2, repeats: int = 1) -> dict[str, Any]:
+def grid_wall_time(jobs: int = 2, repeats: int = 1, baseline: str | None = None) -> dict[str, Any]:
     """Wall time of the paper grid (MuJoCo plant, ``jobs`` workers) on each kernel, interleaved over
     ``repeats``.
 
     The 'python' figure forces ``kernel = 'python'`` on every run (today's reference path); the
     'compiled' one is the default. Returns the lowest wall time of each [s] and their ratio.
+
+    ``baseline``: the folder of another checkout of this project (e.g. a ``git worktree`` of an
+    older commit). Then this tree and that one are also timed side by side: after one untimed
+    sweep in each, ``repeats`` times each, alternating which goes first, each sweep in a fresh
+    interpreter of this Python with the tree first on ``sys.path`` (and its working folder),
+    timing the ``sweep()`` call alone (after the imports, the worker start-up included). Added
+    keys: ``baseline_s`` and ``current_s`` (medians [s]), ``baseline_ratio`` (current /
+    baseline), ``baseline_all`` and ``current_all`` (every time) and the 1-minute loads seen
+    after each (``load_1min``). A sweep that fails, or a tree that imports another tree's code,
+    raises ConfigError.
     """
+    import json
+    import os
+    import statistics
+    import subprocess
+    import sys
     import tempfile
     from pathlib import Path
 
@@ -556,7 +643,7 @@ def grid_wall_time(jobs: int = 2, repeats: int = 1) -> dict[str, Any]:
                 sweep(batch, Path(tmp), grid=f"perf-{name}", jobs=jobs, progress=False)
                 walls[name].append(time.perf_counter() - t0)
     py, co = min(walls["python"]), min(walls["compiled"])
-    return {
+    out: dict[str, Any] = {
         "runs": len(specs),
         "jobs": jobs,
         "python_s": py,
@@ -564,7 +651,61 @@ def grid_wall_time(jobs: int = 2, repeats: int = 1) -> dict[str, Any]:
         "ratio": co / py,
         "all": walls,
     }
+    if baseline is None:
+        return out
 
+    # One sweep of the tree on sys.path, in a fresh interpreter: what `bench sweep` costs there
+    # after its imports. The same text runs in both trees (their sweep() and paper_grid() agree).
+    child = (
+        "import json, sys, tempfile, time\n"
+        "from pathlib import Path\n"
+        "import bench\n"
+        "from bench.paper import paper_grid\n"
+        "from bench.sweep import sweep\n"
+        "specs = paper_grid('mujoco')\n"
+        "with tempfile.TemporaryDirectory() as tmp:\n"
+        "    t0 = time.perf_counter()\n"
+        f"    rows = sweep(specs, Path(tmp), grid='perf', jobs={int(jobs)}, progress=False)\n"
+        "    wall = time.perf_counter() - t0\n"
+        "bad = sum(r['status'] == 'failed' for r in rows)\n"
+        "print(json.dumps({'file': bench.__file__, 'wall': wall, 'rows': len(rows), 'failed': bad}))\n"
+    )
+    trees = {"baseline": Path(baseline).resolve(), "current": Path(__file__).resolve().parents[1]}
+    if not (trees["baseline"] / "bench" / "__init__.py").is_file():
+        raise ConfigError(f"baseline: {baseline} is not a checkout of this project (no bench/__init__.py)")
+    timed: dict[str, list[float]] = {name: [] for name in trees}
+    loads: list[float] = []
+    for r in range(-1, repeats):  # r = -1: one untimed sweep each (fills numba's and Python's caches)
+        for name in list(trees) if r % 2 == 0 else list(trees)[::-1]:
+            tree = trees[name]
+            env = dict(os.environ, PYTHONPATH=str(tree))
+            proc = subprocess.run(
+                [sys.executable, "-c", child], cwd=tree, env=env, capture_output=True, text=True
+            )
+            try:
+                doc = json.loads(proc.stdout.strip().splitlines()[-1])
+            except (IndexError, ValueError):
+                tail = " ".join(proc.stderr.strip().splitlines()[-1:])
+                raise ConfigError(f"baseline: the sweep in {tree} did not finish: {tail}") from None
+            if not Path(doc["file"]).resolve().is_relative_to(tree):
+                raise ConfigError(f"baseline: the sweep run in {tree} imported {doc['file']}")
+            if doc["failed"] or doc["rows"] != len({s.run_id() for s in specs}):
+                what = f"{doc['rows']} rows, {doc['failed']} failed"
+                raise ConfigError(f"baseline: the sweep in {tree} gave {what}, not every run ok")
+            if r >= 0:
+                timed[name].append(float(doc["wall"]))
+                loads.append(os.getloadavg()[0])
+    base, cur = statistics.median(timed["baseline"]), statistics.median(timed["current"])
+    out.update(
+        baseline=str(trees["baseline"]),
+        baseline_s=base,
+        current_s=cur,
+        baseline_ratio=cur / base,
+        baseline_all=timed["baseline"],
+        current_all=timed["current"],
+        load_1min=loads,
+    )
+    return out
 
 if __name__ == "__main__":
     print(format_rows(run_all(), compile_seconds()))

@@ -49,11 +49,15 @@ COLUMNS: tuple[tuple[str, type], ...] = (
     ("compute_us_max", float),
     ("rt_margin", float),
     ("wall_s", float),
+    ("deterministic", bool),
     ("config", str),
 )
 """Column names and types of runs.csv: one row per run. Per-joint values are in the ``*_joints``
 columns as ';'-separated numbers in joint order (repr, exact), so one schema holds arms of any
-number of joints; ``max_abs_error`` is the largest over the joints [rad]."""
+number of joints; ``max_abs_error`` is the largest over the joints [rad]. ``deterministic`` is
+False for a run whose torques depend on this machine's timing (``--delay measured``, scenario
+``delay_source = "measured"``): its results cannot be reproduced, and golden comparisons leave it
+out (:func:`deterministic_rows`). Booleans are written ``True`` / ``False``."""
 NONDETERMINISTIC = ("compute_us_median", "compute_us_p99", "compute_us_max", "rt_margin", "wall_s")
 """Columns that measure this machine's speed; every other column is bit-for-bit reproducible."""
 
@@ -95,8 +99,16 @@ def row_from_result(result: RunResult) -> dict[str, Any]:
         "compute_us_max": m["compute_us"]["max"],
         "rt_margin": m["compute_us"]["rt_margin"],
         "wall_s": result.wall_s,
+        "deterministic": bool(sc.deterministic),
         "config": json.dumps(resolved, sort_keys=True),
     }
+
+
+def deterministic_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows whose results are reproducible bit for bit (``deterministic``): what a golden
+    comparison may hold against recorded values. A run timed on this machine (``--delay
+    measured``) is left out: another run of it gives other numbers, rightly."""
+    return [r for r in rows if r["deterministic"]]
 
 
 def join_floats(values) -> str:  # noqa: ANN001 - a sequence of numbers
@@ -109,11 +121,17 @@ def split_floats(text: str) -> list[float]:
     return [float(v) for v in text.split(";")] if text else []
 
 
+def empty_row() -> dict[str, Any]:
+    """A row of every column with its empty value: NaN, 0, True (deterministic) or ''."""
+    return {name: _EMPTY[typ] for name, typ in COLUMNS}
+
+
+_EMPTY: dict[type, Any] = {float: math.nan, int: 0, bool: True, str: ""}
+
+
 def failed_row(spec: RunSpec, reason: str) -> dict[str, Any]:
     """The row of a run that could not even be simulated (its reason recorded)."""
-    row: dict[str, Any] = {
-        name: (math.nan if typ is float else 0 if typ is int else "") for name, typ in COLUMNS
-    }
+    row = empty_row()
     sc = spec.scenario
     row.update(
         run_id=spec.run_id(),
@@ -127,6 +145,7 @@ def failed_row(spec: RunSpec, reason: str) -> dict[str, Any]:
         plant=sc.plant,
         status="failed",
         reason=reason,
+        deterministic=bool(sc.deterministic),
         config=json.dumps(spec.resolved(), sort_keys=True),
     )
     return row
@@ -135,6 +154,12 @@ def failed_row(spec: RunSpec, reason: str) -> dict[str, Any]:
 def _encode(value: Any, typ: type) -> str:
     if typ is float:
         return repr(float(value))  # repr round-trips exactly
+    if typ is bool:
+        if isinstance(value, str):  # as read back, or '' (the column's empty value, True)
+            if value not in ("", "True", "False"):
+                raise ValueError(f"not a boolean: {value!r}")
+            return "False" if value == "False" else "True"
+        return "True" if value else "False"
     return str(value)
 
 
@@ -143,6 +168,10 @@ def _decode(text: str, typ: type) -> Any:
         return float(text) if text != "" else math.nan
     if typ is int:
         return int(text) if text != "" else 0
+    if typ is bool:
+        if text not in ("True", "False"):
+            raise ValueError(f"not True or False: {text!r}")
+        return text == "True"
     return text
 
 
@@ -266,7 +295,7 @@ class ResultsFile:
                     row = {name: _decode(raw[name], types[name]) for name in names}
                 except ValueError:
                     bad = next(n for n in names if not _decodes(raw[n], types[n]))
-                    kind = "an int" if types[bad] is int else "a float"
+                    kind = {int: "an int", bool: "True or False"}.get(types[bad], "a float")
                     problem = f"{bad}: {raw[bad][:40]!r} is not {kind}"
                 else:
                     if not row["run_id"]:

@@ -10,8 +10,9 @@ import json
 import math
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -20,6 +21,9 @@ from bench.scenarios import Scenario
 from controllers.base import Diagnostics, Reference
 from controllers.registry import Context, make_config, make_controller, resolve_options
 from models.errors import ConfigError  # noqa: F401 - re-exported for callers of the runner
+
+if TYPE_CHECKING:
+    from models.plants import Plant
 
 MAX_VELOCITY = 200.0  # [rad/s] a state beyond this is taken as divergence
 
@@ -158,15 +162,37 @@ class RunResult:
         return self.x[:, : self.u.shape[1]]
 
 
-def run(spec: RunSpec) -> RunResult:
+MeasureFn = Callable[[np.ndarray], np.ndarray]
+"""What the controller measures of the plant's true state [q; qd] (2n,) -> (2n,)."""
+ActedFn = Callable[[], tuple[np.ndarray, np.ndarray]]
+"""The torque [N m] (n,) and the external torque [N m] (n,) that acted over the interval just simulated."""
+
+
+def run(
+    spec: RunSpec,
+    *,
+    plant: Plant | None = None,
+    measure: MeasureFn | None = None,
+    acted: ActedFn | None = None,
+) -> RunResult:
     """Simulate one closed loop (ASSUMPTIONS.md §4 timing) and compute its metrics.
 
     At sample k the plant state x(k) is measured and the controller computes u(k); with a delay
     of d samples the torque acting over [k Tc, (k+1) Tc) is u(k - d) (zero before the start).
     The plant integrates n = Tc / Tp substeps per sample. A non-finite or absurd state ends the
     run as failed with the reason; what was simulated until then is kept.
+
+    The keyword hooks put something between the controller and the plant (the robustness
+    studies, :func:`bench.study.loop.perturbed_run`); without them the run is the plain loop:
+
+    - ``plant``: simulate this plant instead of the robot's own (``robot.make_plant``); it is reset
+      to the start state here. ``result.x`` records its (true) states.
+    - ``measure(x)``: what the controller is given instead of the true state ``x``.
+    - ``acted()``: called after each control interval, the torque and the external torque that
+      really acted over it, recorded as ``u_applied`` and ``tau_ext`` instead of what the loop sent
+      (e.g. the mean torque behind an actuator lag).
     """
-    from models.plants import substeps
+    from models.plants import all_finite, substeps  # MuJoCo is imported on the first run, not with the runner
 
     wall0 = time.perf_counter()
     sc = spec.scenario
@@ -175,7 +201,8 @@ def run(spec: RunSpec) -> RunResult:
     n_sub = substeps(sc.Tc, sc.Tp)
     ctx = spec.context()
     controller = make_controller(spec.algo, sc.Tc, spec.controller_options(), ctx.robot)
-    plant = robot.make_plant(sc.plant_spec())
+    if plant is None:
+        plant = robot.make_plant(sc.plant_spec())
     n = sc.n_samples
     H = int(controller.horizon)
     t_ref = np.arange(n + H + 1) * sc.Tc
@@ -205,7 +232,7 @@ def run(spec: RunSpec) -> RunResult:
     for k in range(n + 1):
         x = plant.state
         xs[k] = x
-        if not np.all(np.isfinite(x)) or np.abs(x[nj:]).max() > MAX_VELOCITY:
+        if not _in_bounds(x, nj):
             status, reason = (
                 "failed",
                 f"diverged at t = {k * sc.Tc:.4f} s: state {np.array2string(x, precision=3)}",
@@ -215,9 +242,10 @@ def run(spec: RunSpec) -> RunResult:
             k_done = n
             break
         ref = Reference(q_r[k : k + H + 1], qd_r[k : k + H + 1], qdd_r[k : k + H + 1])
+        y = x if measure is None else measure(x)
         t0 = perf()
         try:
-            res = controller.step(x, ref)
+            res = controller.step(y, ref)
         except Exception as exc:  # a controller bug must not take the sweep down
             status, reason = (
                 "failed",
@@ -226,7 +254,7 @@ def run(spec: RunSpec) -> RunResult:
             break
         cs[k] = perf() - t0
         u = np.asarray(res.u, dtype=float)
-        if u.shape != (nj,) or not np.all(np.isfinite(u)):
+        if u.shape != (nj,) or not all_finite(u):
             status, reason = "failed", f"non-finite torque or wrong shape {u.shape} at t = {k * sc.Tc:.4f} s"
             break
         us[k] = u
@@ -239,6 +267,7 @@ def run(spec: RunSpec) -> RunResult:
         ua[k] = u_now
         tau = sc.external_torque(k * sc.Tc)
         te[k] = tau
+        tau_ext = tau if any(tau.tolist()) else None  # None: no external torque (cheaper than tau.any())
         try:
             if realtime:
                 c_us = trace[k] if trace is not None else cs[k] * 1e6
@@ -251,16 +280,18 @@ def run(spec: RunSpec) -> RunResult:
                             u_act, k_act = uj, j
                             applied[j] = at - j * n_sub
                     nxt = min(end, events[0][0]) if events else end
-                    plant.step(u_act, nxt - t_sub, tau if tau.any() else None)
+                    plant.step(u_act, nxt - t_sub, tau_ext)
                     t_sub = nxt
                 ua[k] = u_act
             else:
-                plant.step(u_now, n_sub, tau if tau.any() else None)
+                plant.step(u_now, n_sub, tau_ext)
         except Exception as exc:  # e.g. MuJoCo's numerical blow-up: the run failed, the sweep goes on
             status, reason = "failed", f"plant error at t = {k * sc.Tc:.4f} s: {exc}"
             k_done = k + 1
             xs[k + 1] = np.nan
             break
+        if acted is not None:
+            ua[k], te[k] = acted()
         k_done = k + 1
 
     result = RunResult(
@@ -282,6 +313,12 @@ def run(spec: RunSpec) -> RunResult:
         result.status, result.reason = classify(result)
     result.wall_s = time.perf_counter() - wall0
     return result
+
+
+def _in_bounds(x: np.ndarray, nj: int) -> bool:
+    """Whether the state [q; qd] is finite with every |qd| <= MAX_VELOCITY (else the run diverged)."""
+    values = x.tolist()
+    return all(map(math.isfinite, values)) and max(map(abs, values[nj:]), default=0.0) <= MAX_VELOCITY
 
 
 def classify(result: RunResult) -> tuple[str, str]:

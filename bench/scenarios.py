@@ -225,10 +225,15 @@ class Scenario:
             not (0.0 <= t < self.t_end) for t in self.t_changes
         ):
             raise ConfigError(f"t_changes: must be increasing times in [0, t_end), got {self.t_changes!r}")
-        if self.delay_source not in DELAY_SOURCES:
+        if not isinstance(self.delay_source, str) or self.delay_source not in DELAY_SOURCES:
             valid = ", ".join(DELAY_SOURCES)
             raise ConfigError(f"delay_source: must be one of {valid}, got {self.delay_source!r}")
         set_(self, "compute_scale", check_float("compute_scale", self.compute_scale, 0.0, 1e6, True, False))
+        if self.delay_source == "fixed" and self.compute_scale != 1.0:
+            raise ConfigError(
+                f"compute_scale: applies to a real-time mode (delay_source measured or trace), got "
+                f"{self.compute_scale:g} with delay_source 'fixed'"
+            )
         if self.delay_source != "fixed" and self.delay:
             raise ConfigError(
                 f"delay: a real-time mode ({self.delay_source}) replaces the fixed delay; got "
@@ -244,7 +249,7 @@ class Scenario:
                     f"{self.n_samples} (one per sample)"
                 )
         elif self.delay_trace is not None:
-            raise ConfigError("delay_trace: given, but delay_source is not 'trace'")
+            raise ConfigError(f"delay_trace: given, but delay_source is {self.delay_source!r}, not 'trace'")
         if self.delay >= self.n_samples:
             raise ConfigError(
                 f"delay: {self.delay} samples is not shorter than the run ({self.n_samples} samples of Tc); "

@@ -13,6 +13,13 @@ Robustness contract (tests/test_sweep_hardening.py):
 - A worker that dies (OOM kill, segfault) is replaced and its run given to a new worker; a run
   that kills its worker twice is recorded as failed ("worker crashed twice: ...").
 - One sweep at a time per output folder: an exclusive ``flock`` on ``out/.sweep.lock``.
+
+Workers are forked from this process where that is safe (Linux, and no other thread runs here):
+they start in milliseconds with everything already imported (MuJoCo, numba, the controllers;
+a spawned worker spends about a second importing them, most of a short sweep's wall time), and
+they see every controller registered here. Elsewhere they are spawned, fresh interpreters that
+know the controllers of the ``eddm_bench.controllers`` entry-point group only. Rows are the same
+either way (:func:`start_method`).
 """
 
 from __future__ import annotations
@@ -21,7 +28,6 @@ import contextlib
 import ctypes
 import hashlib
 import json
-import math
 import multiprocessing
 import numbers
 import os
@@ -31,7 +37,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from multiprocessing.connection import wait
 from pathlib import Path
 from typing import Any
@@ -42,10 +48,10 @@ except ImportError:  # not POSIX: no folder lock
     fcntl = None  # type: ignore[assignment]
 
 from bench.results import (
-    COLUMNS,
     Provenance,
     ResultsError,
     ResultsFile,
+    empty_row,
     failed_row,
     grid_hash,
     row_from_result,
@@ -66,6 +72,11 @@ MAX_CRASHES = 2
 ENTRY_POINT_GROUP = "eddm_bench.controllers"
 """Where worker processes find controllers that are not the paper's (see controllers.registry)."""
 WATCHDOG_PERIOD = 0.2  # [s] how often a worker checks that its parent is alive
+START_METHOD: str | None = None
+"""How worker processes start: None (default) as :func:`start_method` decides, or 'fork' or
+'spawn' to force one (tests)."""
+_PARENT_ONLY_FDS: set[int] = set()
+"""File descriptors this process holds that a forked worker must not keep (the folder lock)."""
 
 RunFn = Callable[[RunSpec], RunResult]
 
@@ -138,15 +149,13 @@ def _failed_row(spec: RunSpec, reason: str, ident: tuple[str, str] | None = None
     try:
         return failed_row(spec, reason)
     except Exception as exc:
-        row: dict[str, Any] = {
-            name: (math.nan if typ is float else 0 if typ is int else "") for name, typ in COLUMNS
-        }
+        row = empty_row()
         if ident is None:
             with contextlib.suppress(Exception):
                 ident = (hashlib.sha256(repr(spec).encode()).hexdigest()[:12], spec.label())
         run_id, label = ident or ("unresolved", repr(spec))
         sc = getattr(spec, "scenario", None)
-        for name in ("ref", "dist", "Tc", "delay", "plant"):
+        for name in ("ref", "dist", "Tc", "delay", "plant", "deterministic"):
             if sc is not None and name in row and hasattr(sc, name):
                 row[name] = getattr(sc, name)
         row.update(
@@ -243,8 +252,33 @@ def _die_with_parent(parent_pid: int, use_pdeathsig: bool = True) -> None:
     threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
 
 
-def _worker_main(conn: Any, run_fn: RunFn | None, parent_pid: int) -> None:
-    """A worker: receive (index, spec, keep_result, ident), send (index, kind, payload, result)."""
+def start_method() -> str:
+    """'fork' on Linux when this process runs a single thread, else 'spawn' (or :data:`START_METHOD`).
+
+    Forking a process in which another thread runs can copy a lock that thread holds, and
+    deadlock the child; a spawned worker (a fresh interpreter) has no such risk but spends about
+    a second importing what a forked one inherits.
+    """
+    if START_METHOD is not None:
+        return START_METHOD
+    if sys.platform.startswith("linux") and threading.active_count() == 1:
+        return "fork"
+    return "spawn"
+
+
+def _worker_main(
+    conn: Any, run_fn: RunFn | None, parent_pid: int, inherited_fds: tuple[int, ...] = ()
+) -> None:
+    """A worker: receive (index, spec, keep_result, ident), send (index, kind, payload, result).
+
+    ``inherited_fds``: a forked worker's copies of the parent's other descriptors (the folder
+    lock, the pipes of the other workers), closed first. A forked worker also inherits the
+    parent's SIGTERM handler, reset here to the default (SIGTERM ends a worker at once).
+    """
+    for fd in inherited_fds:
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
@@ -301,12 +335,25 @@ def _worker_environment() -> Iterator[None]:
 
 
 class _Worker:
-    """One worker process and the parent's end of its pipe; runs one task at a time."""
+    """One worker process and the parent's end of its pipe; runs one task at a time.
 
-    def __init__(self, ctx: Any, run_fn: RunFn | None) -> None:
+    ``others``: the workers already running, whose pipe ends a forked worker closes.
+    """
+
+    def __init__(self, run_fn: RunFn | None, others: Sequence[_Worker] = ()) -> None:
+        method = start_method()
+        ctx = multiprocessing.get_context(method)
         parent_conn, child_conn = ctx.Pipe(duplex=True)
+        inherited: tuple[int, ...] = ()
+        if method == "fork":  # every one open here now, so none is the child's own end
+            inherited = (parent_conn.fileno(), *sorted(_PARENT_ONLY_FDS)) + tuple(
+                fd for w in others if not w.conn.closed for fd in (w.conn.fileno(), w.process.sentinel)
+            )
         self.process = ctx.Process(
-            target=_worker_main, args=(child_conn, run_fn, os.getpid()), daemon=True, name="sweep-worker"
+            target=_worker_main,
+            args=(child_conn, run_fn, os.getpid(), inherited),
+            daemon=True,
+            name="sweep-worker",
         )
         try:
             with _sigint_blocked(), _worker_environment():
@@ -423,6 +470,23 @@ class _StopSignals:
         self._armed = False
 
 
+def expected_cost(spec: RunSpec) -> float:
+    """A rough relative run time of ``spec``, used only to hand the longest runs out first.
+
+    Plant substeps (``t_end / Tp``) plus, per control sample, one unit and ``N * Nu`` more for a
+    predictive controller (its prediction and optimisation grow with both horizons). The order
+    of the runs never changes a row; it only balances the workers, whose last runs are then the
+    short ones. A spec that cannot be resolved counts 0 (it fails fast).
+    """
+    try:
+        sc = spec.scenario
+        options = spec.controller_options()
+        horizons = int(options.get("N") or 0) * int(options.get("Nu") or 0)
+        return sc.t_end / sc.Tp + sc.n_samples * (1 + horizons)
+    except Exception:  # a broken spec: its failed row is recorded by the worker
+        return 0.0
+
+
 def _run_pool(
     tasks: list[tuple[RunSpec, tuple[str, str]]],
     jobs: int,
@@ -432,9 +496,13 @@ def _run_pool(
     stop: _StopSignals,
     note: Callable[[str], None],
 ) -> None:
-    """Run tasks in ``jobs`` worker processes, calling ``record(row, result)`` as each finishes."""
-    ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no inherited locks or threads
-    pending = deque(range(len(tasks)))
+    """Run tasks in ``jobs`` worker processes, calling ``record(row, result)`` as each finishes.
+
+    The longest tasks (:func:`expected_cost`) are handed out first, so that the workers finish
+    together instead of one waiting on a long last run.
+    """
+    costs = [expected_cost(spec) for spec, _ in tasks]
+    pending = deque(sorted(range(len(tasks)), key=lambda i: -costs[i]))  # stable: ties keep grid order
     crashes = [0] * len(tasks)
     workers: list[_Worker] = []
 
@@ -463,7 +531,7 @@ def _run_pool(
     clean = False
     try:
         for _ in range(min(jobs, len(tasks))):
-            workers.append(_Worker(ctx, run_fn))
+            workers.append(_Worker(run_fn, workers))
         while True:
             for i, w in enumerate(workers):
                 while w.task is None and pending:
@@ -474,7 +542,7 @@ def _run_pool(
                         break
                     w.stop(now=True)  # died while idle: replace it, the task was never started
                     w.close()
-                    w = workers[i] = _Worker(ctx, run_fn)
+                    w = workers[i] = _Worker(run_fn, [o for o in workers if o is not w])
             busy = [w for w in workers if w.task is not None]
             if not busy:
                 break
@@ -506,7 +574,7 @@ def _run_pool(
                     note(f"worker process died ({got[1]}) running {ident[1]}; retrying it in a new worker")
                     pending.appendleft(index)
                 if pending:
-                    workers[i] = _Worker(ctx, run_fn)
+                    workers[i] = _Worker(run_fn, [o for o in workers if o is not w])
         clean = True
     finally:
         if not clean:
@@ -574,9 +642,11 @@ def _locked(out: Path) -> Iterator[None]:
     except OSError as exc:
         os.close(fd)
         raise _unwritable(out, exc) from None
+    _PARENT_ONLY_FDS.add(fd)
     try:
         yield
     finally:
+        _PARENT_ONLY_FDS.discard(fd)
         with contextlib.suppress(OSError):
             os.unlink(path)  # while still holding the lock; a waiting opener re-checks the inode
         os.close(fd)
@@ -652,7 +722,7 @@ def sweep(
     in parallel (with ``jobs == 1`` or a single run to do, runs are done in this process); rows
     do not depend on ``jobs``. ``on_result`` receives each finished run's full result in this
     process (e.g. for Rerun logging). ``run_fn`` replaces :func:`bench.runner.run` (tests); with
-    ``jobs > 1`` it must be a module-level function (it is sent to spawned workers).
+    ``jobs > 1`` it must be a module-level function (spawned workers receive it pickled).
 
     Raises ConfigError for a bad folder (another grid's, in use by another sweep, unwritable, an
     unreadable runs.csv with ``resume``) and :class:`SweepInterrupted` on SIGINT/SIGTERM, after

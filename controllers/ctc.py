@@ -28,14 +28,17 @@ Discrete-time conventions (period ``Tc``):
 
 Diagnostics: status 'ok' (or 'failed', with zero torque and a fallback reason, when the state
 or reference is not finite), 0 iterations, ``t_opt_us`` the time of the whole step [us].
-The hot path is scalar arithmetic on Python floats: inputs are read with ``.tolist()`` and the
-only NumPy call creates ``u``.
+The reference path (``kernel = 'python'``) is scalar arithmetic on Python floats: inputs are read
+with ``.tolist()`` and the only NumPy call creates ``u``. The compiled path (``'compiled'``, the
+EDDM arm) is one call of a :mod:`models.fast.ctc` kernel per sample on a single workspace array,
+from a closure that the constructor binds as the instance's ``step``; the constructor also loads
+the kernels, so that no timed step pays for it.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from time import perf_counter
 from typing import Any, ClassVar
@@ -44,7 +47,7 @@ import numpy as np
 
 from controllers.base import Diagnostics, Reference, StepResult, check_config_keys
 from models.errors import ConfigError
-from models.fast import recorder, resolve_kernel
+from models.fast import resolve_kernel
 from models.robot import RobotModel, as_robot, coulomb, coulomb_vector
 from models.validation import check_flag, check_float, joint_values, per_joint
 
@@ -256,34 +259,73 @@ class _CtcPidLaw:
         """'python' (the readable reference path) or 'compiled' (models.fast.ctc; EDDM only, else
         'python')."""
         self._fast = None
-        self._kernel = None
+        self._compiled = None
+        """The compiled law's ``step(x, ref)`` (:meth:`_bind_compiled`), or None on the reference path."""
         if self.kernel == "compiled" and self._scalar and _reference_eddm(robot):
             from models.fast import ctc as fast_ctc
             from models.fast.eddm import params_array
 
+            fast_ctc.warm_up()  # compile or load the kernels now, not in the first (timed) step
             pf = getattr(config, "t_f", None)
             a = math.exp(-self.Tc / pf) if pf else 0.0
-            self._C = fast_ctc.constants(
+            self._W = fast_ctc.workspace(
                 params_array(robot.params), kp, kd, ki, self._umax, self.Tc, self._deadband, self._fc_pos,
                 self._fc_neg, self._anti_windup, a, pf or 1.0, getattr(config, "feedforward", True),
             )  # fmt: skip
+            """The kernel's workspace: the constants, then the integral, the torque, the prefilter's state."""
             self._fast = fast_ctc
-            self._kernel = fast_ctc.ctc2dof_step if hasattr(config, "t_f") else fast_ctc.ctc_step
-            self._S = np.zeros(6)
-            """The kernel's state: the integral (2,), the torque (2,), the prefilter's state (2,)."""
-            self._uv = self._S[2:4]
+            self._compiled = self._bind_compiled(fast_ctc, pf is not None)
+            self.step = self._compiled  # the instance's step is the closure (the class's step delegates)
         else:
             self.kernel = "python"
 
     @property
     def integral(self) -> tuple[float, ...]:
         """Integral of the error ``I(k)`` used at the last step [rad s], (n,)."""
-        return tuple(self._S[:2].tolist()) if self._fast is not None else tuple(self._I)
+        return tuple(self._W[self._fast.INTEGRAL].tolist()) if self._fast is not None else tuple(self._I)
 
     def _reset_pid(self) -> None:
         self._I = [0.0] * self.n
         if self._fast is not None:
-            self._S[:2] = 0.0
+            self._W[self._fast.INTEGRAL] = 0.0
+
+    def _bind_compiled(self, fast_ctc: Any, two_dof: bool) -> Callable[[np.ndarray, Reference], StepResult]:
+        """The compiled law's ``step(x, ref)``: one kernel call on the workspace, every constant bound once.
+
+        A closure rather than a method, so that a sample costs no attribute look-ups; the torque is
+        a fresh copy of the workspace's (the caller may keep it), the records are built by
+        :func:`_ok_result`. ``t_opt_us`` is the whole step up to the records, as on the reference path.
+        """
+        W, u = self._W, self._W[fast_ctc.TORQUE]
+        failed, clock, active, ok = self._failed, perf_counter, _ACTIVE, _ok_result
+        nd, arr = _ND, _arr
+        if two_dof:
+            kernel2 = fast_ctc.ctc2dof_step
+
+            def step2dof(x: np.ndarray, ref: Reference) -> StepResult:
+                t0 = clock()
+                q = ref.q
+                if type(x) is not nd or type(q) is not nd:
+                    x, q = arr(x), arr(q)
+                sat = kernel2(W, x, q)
+                if sat < 0:
+                    return failed(t0)
+                return ok(u.copy(), active[sat], (clock() - t0) * 1e6)
+
+            return step2dof
+        kernel = fast_ctc.ctc_step
+
+        def step(x: np.ndarray, ref: Reference) -> StepResult:
+            t0 = clock()
+            q, qd, qdd = ref.q, ref.qd, ref.qdd
+            if type(x) is not nd or type(q) is not nd or type(qd) is not nd or type(qdd) is not nd:
+                x, q, qd, qdd = arr(x), arr(q), arr(qd), arr(qdd)
+            sat = kernel(W, x, q, qd, qdd)
+            if sat < 0:
+                return failed(t0)
+            return ok(u.copy(), active[sat], (clock() - t0) * 1e6)
+
+        return step
 
     def _failed(self, t0: float) -> StepResult:
         return StepResult(
@@ -388,13 +430,30 @@ def _state(x: Any) -> list[float]:
     return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
 
 
-_F64 = np.dtype(np.float64)
-_make_diagnostics = recorder(Diagnostics)
-_make_result = recorder(StepResult)
-
-
-_NAN = math.nan
 _ND = np.ndarray
+_new = object.__new__
+
+
+def _ok_result(u: np.ndarray, active: tuple[str, ...], t_opt_us: float) -> StepResult:
+    """``StepResult(u, Diagnostics(active=active, t_opt_us=t_opt_us))``, built fast (the compiled law's).
+
+    The frozen dataclasses' ``__init__`` set every field through ``object.__setattr__`` (about
+    1.8 us for the two records). Here the instances' ``__dict__`` get only the fields that differ
+    from Diagnostics' defaults, ``active`` and ``t_opt_us`` (and StepResult's two): a dataclass
+    keeps each plain default as a class attribute, so every other field reads its default (status
+    'ok', 0 iterations, no fallback, NaN cost, not degraded), as the reference path's records do.
+    About 0.4 us; nothing is validated (``tests/test_fast_ctc.py`` checks the records read as the
+    dataclasses' own, field by field).
+    """
+    d = _new(Diagnostics)
+    fields = d.__dict__
+    fields["active"] = active
+    fields["t_opt_us"] = t_opt_us
+    res = _new(StepResult)
+    fields = res.__dict__
+    fields["u"] = u
+    fields["diagnostics"] = d
+    return res
 
 
 def _arr(a: Any) -> np.ndarray:
@@ -431,18 +490,9 @@ class CtcPid(_CtcPidLaw):
 
     def step(self, x: np.ndarray, ref: Reference) -> StepResult:
         """Measured ``x(k) = [q; qd]`` (2n,) and the reference at k -> clipped torque [N m] (n,)."""
+        if self._compiled is not None:  # normally not reached: the instance's step is this closure
+            return self._compiled(x, ref)
         t0 = perf_counter()
-        kernel = self._kernel
-        if kernel is not None:
-            q, qd, qdd = ref.q, ref.qd, ref.qdd
-            if type(x) is not _ND or type(q) is not _ND or type(qd) is not _ND or type(qdd) is not _ND:
-                x, q, qd, qdd = _arr(x), _arr(q), _arr(qd), _arr(qdd)
-            sat = kernel(self._C, self._S, x, q, qd, qdd)
-            if sat < 0:
-                return self._failed(t0)
-            return _make_result(self._uv.copy(), _make_diagnostics(
-                "ok", 0, _ACTIVE[sat], 0.0, 0.0, (perf_counter() - t0) * 1e6, None, None, _NAN, False
-            ))  # fmt: skip
         if self._scalar:
             return self._law2(t0, _state(x), ref.q[0].tolist(), ref.qd[0].tolist(), ref.qdd[0].tolist())
         return self._law(t0, _state(x), ref.q[0].tolist(), ref.qd[0].tolist(), ref.qdd[0].tolist())
@@ -476,7 +526,7 @@ class CtcPid2dof(_CtcPidLaw):
         if self._fast is None:
             self.prefilter = SetpointPrefilter(config.t_f, self.Tc)
         else:
-            self.prefilter = _ArrayPrefilter(config.t_f, self.Tc, self._S[4:6])
+            self.prefilter = _ArrayPrefilter(config.t_f, self.Tc, self._W[self._fast.FILTER])
         self._feedforward = config.feedforward
         """The reference prefilter; its state is the filtered reference r_f [rad]."""
 
@@ -487,18 +537,9 @@ class CtcPid2dof(_CtcPidLaw):
 
     def step(self, x: np.ndarray, ref: Reference) -> StepResult:
         """Measured ``x(k)`` (2n,) and ``q_ref(k)`` (row 0) -> clipped torque [N m]; advances the filter."""
+        if self._compiled is not None:  # normally not reached: the instance's step is this closure
+            return self._compiled(x, ref)
         t0 = perf_counter()
-        kernel = self._kernel
-        if kernel is not None:
-            q = ref.q
-            if type(x) is not _ND or type(q) is not _ND:
-                x, q = _arr(x), _arr(q)
-            sat = kernel(self._C, self._S, x, q)
-            if sat < 0:
-                return self._failed(t0)
-            return _make_result(self._uv.copy(), _make_diagnostics(
-                "ok", 0, _ACTIVE[sat], 0.0, 0.0, (perf_counter() - t0) * 1e6, None, None, _NAN, False
-            ))  # fmt: skip
         f, fd, fdd = self.prefilter.step(ref.q[0].tolist())
         if not self._feedforward:
             fd = fdd = [0.0] * self.n

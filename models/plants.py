@@ -89,22 +89,34 @@ def _check_tp(Tp: float) -> float:
 
 
 def _check_n(n_substeps: int) -> int:
+    if type(n_substeps) is int and n_substeps >= 1:  # the common case, checked first
+        return n_substeps
     if isinstance(n_substeps, bool) or int(n_substeps) != n_substeps or n_substeps < 1:
         raise ConfigError(f"n_substeps: must be an integer >= 1, got {n_substeps!r}")
     return int(n_substeps)
 
 
+def all_finite(a: np.ndarray) -> bool:
+    """Whether every entry of the small float array ``a`` is finite.
+
+    The same answer as ``np.isfinite(a).all()``, several times faster for the few entries of a
+    joint vector (numpy's reductions cost about a microsecond each, called every sample).
+    """
+    return all(map(math.isfinite, a.ravel().tolist()))
+
+
 def _torques(
-    u: Sequence[float], tau_ext: Sequence[float] | None, u_max: np.ndarray
+    u: Sequence[float], tau_ext: Sequence[float] | None, u_max: np.ndarray, u_min: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray | None]:
+    """``u`` clipped to [u_min, u_max] (``u_min`` default ``-u_max``) and ``tau_ext``, both checked."""
     ua = np.asarray(u, dtype=float)
-    if ua.shape != u_max.shape or not np.all(np.isfinite(ua)):
+    if ua.shape != u_max.shape or not all_finite(ua):
         raise ConfigError(f"u: must be {len(u_max)} finite torques [N m], got {tuple(np.ravel(u))!r}")
-    ua = np.minimum(np.maximum(ua, -u_max), u_max)
+    ua = np.minimum(np.maximum(ua, -u_max if u_min is None else u_min), u_max)
     if tau_ext is None:
         return ua, None
     ea = np.asarray(tau_ext, dtype=float)
-    if ea.shape != u_max.shape or not np.all(np.isfinite(ea)):
+    if ea.shape != u_max.shape or not all_finite(ea):
         raise ConfigError(f"tau_ext: must be {len(u_max)} finite torques [N m], got {tuple(np.ravel(tau_ext))!r}")
     return ua, ea
 
@@ -124,6 +136,13 @@ def _install_warning_handler() -> None:
         mujoco.set_mju_user_warning(_on_mujoco_warning)
 
 
+def _span(index: np.ndarray) -> slice | np.ndarray:
+    """``index`` as a slice when it holds consecutive addresses (a view instead of a gather), else itself."""
+    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        return slice(int(index[0]), int(index[0]) + len(index))
+    return index
+
+
 class MujocoPlant:
     """An arm simulated by MuJoCo, driven by one torque motor per joint, joints and motors reached by name.
 
@@ -139,6 +158,11 @@ class MujocoPlant:
     Attributes ``model`` and ``data`` are the MuJoCo objects (for viewers and tests). A MuJoCo
     warning of a numerical blow-up (bad qacc, qpos or qvel, after which MuJoCo resets the state)
     raises :class:`PlantError` instead of going on from the reset state.
+
+    A model of one kinematic tree (every arm here) is simulated without MuJoCo's constraint-island
+    discovery (``mjDSBL_ISLAND``): all its constraints then lie in one island spanning every
+    degree of freedom, so discovery only adds work (about a tenth of a step for the EDDM) and
+    the solve is the same, bit for bit (tests/test_plants.py checks the trajectories).
     """
 
     def __init__(
@@ -154,12 +178,15 @@ class MujocoPlant:
         _install_warning_handler()
         self.model = model
         self.model.opt.timestep = self.dt
+        if model.ntree == 1:
+            self.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
         self.data = mujoco.MjData(self.model)
         self.params = params
         self.n = len(joint_names)
         if len(actuator_names) != self.n:
             raise ConfigError(f"actuators: need one motor per joint ({self.n}), got {len(actuator_names)}")
         self.u_max = np.asarray(u_max, dtype=float)
+        self._u_min = -self.u_max
         m = self.model
         try:
             joints = [m.joint(name) for name in joint_names]
@@ -169,7 +196,11 @@ class MujocoPlant:
         self.joint_names = tuple(joint_names)
         self._qadr = np.array([int(j.qposadr[0]) for j in joints], dtype=int)
         self._vadr = np.array([int(j.dofadr[0]) for j in joints], dtype=int)
+        # the same addresses as slices where consecutive (the usual case): views, no gathers
+        self._q, self._v, self._ctrl = _span(self._qadr), _span(self._vadr), _span(self._motors)
         self._warn_ids = [int(getattr(mujoco.mjtWarning, w)) for w in _BAD_WARNINGS]
+        self._warn_counts = self.data.warning.number
+        """A live view of MuJoCo's warning counters (read after each step without copying them)."""
         self._t0 = 0.0
         self._k = 0
         self.reset(np.zeros(self.n), np.zeros(self.n))
@@ -197,16 +228,16 @@ class MujocoPlant:
     def step(self, u: Sequence[float], n_substeps: int, tau_ext: Sequence[float] | None = None) -> None:
         """Advance ``n_substeps`` MuJoCo steps (one ``mj_step`` call) with torque ``u`` [N m] (n,)."""
         n = _check_n(n_substeps)
-        ua, ea = _torques(u, tau_ext, self.u_max)
+        ua, ea = _torques(u, tau_ext, self.u_max, self._u_min)
         d = self.data
-        d.ctrl[self._motors] = ua
-        d.qfrc_applied[self._vadr] = 0.0 if ea is None else ea
+        d.ctrl[self._ctrl] = ua
+        d.qfrc_applied[self._v] = 0.0 if ea is None else ea
         mujoco.mj_step(self.model, d, nstep=n)
         self._k += n
-        warning = d.warning
-        for w in self._warn_ids:
-            if warning[w].number:
-                name = _BAD_WARNINGS[self._warn_ids.index(w)]
+        counts = self._warn_counts
+        for i, w in enumerate(self._warn_ids):
+            if counts[w]:
+                name = _BAD_WARNINGS[i]
                 text = f" ({_LAST_WARNING[0]})" if _LAST_WARNING else ""
                 raise PlantError(
                     f"MuJoCo reported {name}{text} at t = {self.time:.4f} s and reset the simulation "
@@ -217,7 +248,7 @@ class MujocoPlant:
     def state(self) -> np.ndarray:
         """``[q; qd]`` ([rad], [rad/s]), (2n,)."""
         d = self.data
-        return np.concatenate([d.qpos[self._qadr], d.qvel[self._vadr]])
+        return np.concatenate((d.qpos[self._q], d.qvel[self._v]))
 
     @property
     def time(self) -> float:

@@ -43,3 +43,27 @@ def menagerie(monkeypatch):
     if not os.environ.get("MENAGERIE_ROOT"):
         monkeypatch.setenv("MENAGERIE_ROOT", str(MENAGERIE))
     return MENAGERIE
+
+
+def _stable_rows(rows_or_folder) -> list[dict]:  # noqa: ANN001 - rows, or a study folder
+    """Result rows as reproducible values: without the columns that time this machine
+    (``bench.results.NONDETERMINISTIC``), NaN as ``'nan'`` (so that equal rows compare equal),
+    sorted by run id. Given a study folder, its rows (``bench.study.store.read_table``)."""
+    from bench.results import NONDETERMINISTIC
+
+    if isinstance(rows_or_folder, (str, Path)):
+        from bench.study.store import read_table
+
+        rows_or_folder = read_table(Path(rows_or_folder)).to_pylist()
+
+    def clean(v):  # noqa: ANN001, ANN202
+        return "nan" if isinstance(v, float) and v != v else v
+
+    rows = ({k: clean(v) for k, v in r.items() if k not in NONDETERMINISTIC} for r in rows_or_folder)
+    return sorted(rows, key=lambda r: r["run_id"])
+
+
+@pytest.fixture(scope="session")
+def stable_rows():
+    """The function that makes result rows comparable across runs and engines (see ``_stable_rows``)."""
+    return _stable_rows

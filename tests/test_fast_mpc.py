@@ -2,19 +2,26 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 pytest.importorskip("numba")
 
-from controllers.base import Reference  # noqa: E402
-from controllers.mpc import MpcConfig, MpcNO, MpcNPLa, MpcNPLn  # noqa: E402
+from controllers.base import Diagnostics, Reference, StepResult  # noqa: E402
+from controllers.mpc import MpcConfig, MpcNO, MpcNPLa, MpcNPLn, compiled  # noqa: E402
 from controllers.mpc.prediction import Prediction  # noqa: E402
 from controllers.mpc.problem import Layout  # noqa: E402
 from models.eddm.analytic import EddmModel  # noqa: E402
 from models.eddm.params import NOMINAL  # noqa: E402
 from models.fast import mpc as fm  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
 TC = 0.005  # [s]
 U_MAX = np.array(NOMINAL.u_max)  # [N m]
 GI = "goldfarb-idnani"
@@ -210,3 +217,90 @@ def test_a_failed_fused_optimiser_goes_down_the_python_chain(cls):
     np.testing.assert_array_equal(b.u, [5.0, 1.0])
     assert b.diagnostics.status == "hold" and b.diagnostics.fallback.startswith("hold u(k-1)")
     assert b.diagnostics.degraded and a.diagnostics.degraded
+
+
+def test_last_problem_follows_the_samples():
+    """last_problem is None after reset, then the last sample's (k = 0, 1, ...), on the fused and the Python
+    optimisers' paths alike (a NaN state sends the fused MPC-NPLa down the Python chain)."""
+    for ctrl in _pair(MpcNPLa):
+        ctrl.reset(np.zeros(4), np.zeros(2))
+        assert ctrl.last_problem is None
+        states = [np.zeros(4), np.full(4, 0.01), np.array([np.nan, 0.0, 0.0, 0.0]), np.zeros(4)]
+        for k, x in enumerate(states):
+            ctrl.step(x, _ref((0.1, 0.1)))
+            prob = ctrl.last_problem
+            assert prob.k == k and prob is ctrl.last_problem
+            assert prob.xs[1:] == tuple(x[1:].tolist())
+        ctrl.reset(np.zeros(4), np.zeros(2))
+        assert ctrl.last_problem is None
+
+
+def test_fast_records_equal_the_dataclasses():
+    """The fused path's record builders give the same Diagnostics and StepResult as their constructors."""
+    pred = np.ones((18, 2))
+    args = ("trimmed", 3, ("u_max[0]",), 1.0, 2.0, 3.0, pred, "a note", 0.25, False)
+    fast = compiled._diagnostics(*args)
+    assert type(fast) is Diagnostics and vars(fast) == vars(Diagnostics(*args))
+    assert list(vars(fast)) == [f.name for f in dataclasses.fields(Diagnostics)]
+    nan = compiled._diagnostics("ok", 0, (), 0.0, 0.0, 0.0, None, None, math.nan, True)
+    assert math.isnan(nan.cost) and nan.degraded is True
+    u = np.zeros(2)
+    res = compiled._result(u, fast)
+    assert type(res) is StepResult and res.u is u and res.diagnostics is fast
+    assert list(vars(res)) == [f.name for f in dataclasses.fields(StepResult)]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        res.u = None
+
+
+def test_results_do_not_share_memory_between_samples():
+    """Each sample's torque and prediction are its own arrays: later samples leave them unchanged."""
+    ctrl = MpcNPLa(MpcConfig(kernel="compiled"))
+    ctrl.reset(np.zeros(4), np.zeros(2))
+    a = ctrl.step(np.zeros(4), _ref((0.3, 0.1)))
+    u, pred = a.u.copy(), a.diagnostics.predicted.copy()
+    ctrl.step(np.full(4, 0.05), _ref((-0.3, 0.2)))
+    np.testing.assert_array_equal(a.u, u)
+    np.testing.assert_array_equal(a.diagnostics.predicted, pred)
+    assert a.u.shape == (2,) and pred.shape == (18, 2)
+
+
+_FIRST_STEP = """
+import time
+import numpy as np
+from controllers.base import Reference
+from controllers.mpc import MpcConfig, MpcNO, MpcNPLa, MpcNPLn
+from models.fast import mpc as fm
+Q = np.tile([0.1, 0.2], (19, 1))
+ref = Reference(Q, 0 * Q, 0 * Q)
+x = np.array([0.0, 0.0, 0.1, 0.0])
+GI = "goldfarb-idnani"
+for label, make in (
+    ("npla", lambda: MpcNPLa()),
+    ("k1", lambda: MpcNPLa(MpcConfig(nrlin=10))),
+    ("npln-gi", lambda: MpcNPLn(MpcConfig(solver=GI))),
+    ("no-gi", lambda: MpcNO(MpcConfig(solver=GI))),
+):
+    ctrl = make()
+    assert ctrl.kernel == "compiled" and ctrl.fused is not None
+    assert fm.eddm_step.signatures, "not loaded by the constructor"
+    ctrl.reset(x, np.zeros(2))
+    times = []
+    for _ in range(100):
+        t0 = time.perf_counter()
+        ctrl.step(x, ref)
+        times.append(time.perf_counter() - t0)
+    print("first-step", label, times[0], float(np.median(times)))
+"""
+
+
+def test_first_step_of_a_fresh_process_is_not_the_kernel_load():
+    """In a fresh interpreter the constructor loads the kernels (numba's disk cache: ~0.3 s), not the first
+    timed step: that step is within a generous 50 ms (the median is a few us)."""
+    cmd = [sys.executable, "-c", _FIRST_STEP]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900, check=False)
+    assert proc.returncode == 0, proc.stderr
+    rows = [line.split()[1:] for line in proc.stdout.split("\n") if line.startswith("first-step")]
+    assert [r[0] for r in rows] == ["npla", "k1", "npln-gi", "no-gi"]
+    for label, first, median in rows:
+        why = f"{label}: first step {float(first) * 1e3:.1f} ms (median {float(median) * 1e6:.1f} us)"
+        assert float(first) < 0.05, why

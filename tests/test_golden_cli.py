@@ -158,3 +158,20 @@ def test_results_of_both_plants_may_come_from_two_folders(tmp_path, capsys):
     assert "plant=euler: missing" in capsys.readouterr().out
     assert main(["golden", "--results", str(mujoco), str(euler), str(euler)]) == 1
     assert "! duplicate: " in capsys.readouterr().out
+
+
+def test_a_measured_delay_row_is_left_out_of_the_comparison(tmp_path, capsys):
+    """A row marked deterministic = False (a --delay measured run) is neither compared nor reported
+    as "not in the golden file"; the same row marked deterministic fails the check."""
+
+    def add_measured(deterministic: bool):
+        def edit(rows):
+            extra = dict(rows[0], label="measured " + rows[0]["label"], deterministic=deterministic)
+            return [*rows, extra]
+
+        return edit
+
+    code, out, _ = _golden(_results(tmp_path / "a", add_measured(False)), capsys)
+    assert code == 0, out
+    code, out, _ = _golden(_results(tmp_path / "b", add_measured(True)), capsys)
+    assert code != 0 and "measured " in out

@@ -70,3 +70,64 @@ def test_shipped_grids_load(request):
             request.getfixturevalue("menagerie")
         name, specs = load_grid(path)
         assert name and specs
+
+
+RT_BASE = '[base]\nt_end = 0.1\nt_changes = [0.05]\nlevels = "0,0;0.2,0.1"\n'
+"""A 20-sample run, for the real-time keys."""
+
+
+def _trace(tmp_path, n: int = 20) -> str:
+    path = tmp_path / "times.txt"
+    path.write_text("# compute times [us]\n" + "120\n" * n)
+    return str(path)
+
+
+def test_realtime_keys_set_the_scenario(tmp_path):
+    """delay_source, compute_scale and delay_trace reach the scenario; a trace alone selects the trace mode,
+    as --delay-trace does; a measured run is marked not deterministic."""
+    trace = _trace(tmp_path)
+    text = (
+        RT_BASE + f'[sweep]\nalgo = ["ctc-pid"]\ndelay_source = ["fixed", "measured"]\n'
+        f'[[runs]]\nalgo = "ctc-pid"\ndelay_trace = "{trace}"\ncompute_scale = 2\n'
+    )
+    _, specs = load_grid(_write(tmp_path, text))
+    fixed, measured, traced = (s.scenario for s in specs)
+    assert (fixed.delay_source, fixed.compute_scale, fixed.deterministic) == ("fixed", 1.0, True)
+    assert (measured.delay_source, measured.deterministic) == ("measured", False)
+    assert (traced.delay_source, traced.delay_trace, traced.compute_scale) == ("trace", trace, 2.0)
+    assert traced.deterministic and len({s.run_id() for s in specs}) == 3
+
+
+MEASURED = 'delay_source = "measured"\n'
+SCALE_RANGE = r"compute_scale: must be a finite number in \(0, 1e\+06\]"
+
+
+@pytest.mark.parametrize(
+    "keys,match",
+    [
+        ('delay_source = "wall"', r"delay_source: must be one of fixed, measured, trace, got 'wall'"),
+        ("delay_source = 1", r"delay_source must be str, got int 1"),
+        ('delay_source = "trace"', r"delay_trace: the 'trace' mode needs a file of compute times \[us\]"),
+        (MEASURED + "compute_scale = 0", SCALE_RANGE),
+        (MEASURED + "compute_scale = 2e6", SCALE_RANGE),
+        (MEASURED + 'compute_scale = "x2"', r"compute_scale must be float or int, got str"),
+        ("compute_scale = 2", r"compute_scale: applies to a real-time mode .* delay_source 'fixed'"),
+        (MEASURED + 'delay = "Tc"', r"delay: a real-time mode \(measured\) replaces the fixed"),
+        (MEASURED + 'delay_trace = "TRACE"', r"delay_trace: given, but delay_source is 'measured'"),
+        ('delay_trace = "MISSING"', r"delay_trace: cannot read .*missing.txt"),
+        ('delay_trace = "SHORT"', r"delay_trace: .* has 3 compute times, the run needs 20 "),
+        ("delay_trace = 5", r"delay_trace must be str, got int 5"),
+    ],
+)
+def test_bad_realtime_keys_are_one_line_errors(tmp_path, keys, match):
+    """Each bad real-time value is a ConfigError of one line naming the field and its valid values."""
+    short = tmp_path / "short.txt"
+    short.write_text("1\n2\n3\n")
+    keys = (
+        keys.replace("TRACE", _trace(tmp_path))
+        .replace("MISSING", str(tmp_path / "missing.txt"))
+        .replace("SHORT", str(short))
+    )
+    with pytest.raises(ConfigError, match=match) as info:
+        load_grid(_write(tmp_path, RT_BASE + keys + '\n[sweep]\nalgo = ["ctc-pid"]\n'))
+    assert "\n" not in str(info.value) and str(info.value).startswith("grid ")

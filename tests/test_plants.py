@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from models.eddm import analytic as dynamics
-from models.errors import ConfigError
 from models.eddm.mjcf import DEFAULT_PAYLOAD_DISTANCE, build_model
 from models.eddm.params import NOMINAL, P1, with_payload
+from models.errors import ConfigError
 from models.plants import EulerPlant, MujocoPlant, Plant, make_plant, substeps
 
 _D = mujoco.mjtDisableBit
@@ -283,3 +283,69 @@ def test_bad_plant_arguments_raise() -> None:
             plant.step((0.0, 0.0), 1, (0.0, math.inf))
     with pytest.raises(ConfigError, match=r"^p1: not realisable"):
         MujocoPlant.eddm(NOMINAL.replace(p1=1.0))
+
+
+# -- speed paths: no island discovery, slices for consecutive addresses ---------------------------
+def _stick_slip_states(plant, n: int) -> np.ndarray:
+    """States after n intervals of a torque that sticks, breaks away, reverses and pulls through
+    friction, with an external torque in the second half (exercises every friction constraint)."""
+    plant.reset(np.full(plant.n, 0.1), np.zeros(plant.n))
+    rng = np.random.default_rng(7)
+    out = []
+    for k in range(n):
+        u = plant.u_max * rng.uniform(-0.6, 0.6, plant.n) * (0.05 if k % 40 < 10 else 1.0)
+        tau = None if k < n // 2 else 0.02 * plant.u_max
+        plant.step(u, 50, tau)
+        out.append(plant.state)
+    return np.array(out)
+
+
+def _with_islands(plant: MujocoPlant) -> MujocoPlant:
+    plant.model.opt.disableflags &= ~int(_D.mjDSBL_ISLAND)
+    return plant
+
+
+def test_one_tree_skips_island_discovery_bit_for_bit() -> None:
+    """The EDDM (one kinematic tree) is simulated without island discovery, and gives exactly the states
+    of the same plant with it."""
+    plant = MujocoPlant.eddm(P1)
+    assert plant.model.ntree == 1 and plant.model.opt.disableflags & int(_D.mjDSBL_ISLAND)
+    np.testing.assert_array_equal(
+        _stick_slip_states(plant, 300), _stick_slip_states(_with_islands(MujocoPlant.eddm(P1)), 300)
+    )
+
+
+def test_an_arm_skips_island_discovery_bit_for_bit(menagerie) -> None:
+    """So does a seven-joint Menagerie arm with the Coulomb friction added to its plant."""
+    from bench.scenarios import Scenario
+
+    sc = Scenario(robot="menagerie:franka_emika_panda", dist="Cf")
+    robot = sc.robot_obj
+    plant = robot.make_plant(sc.plant_spec())
+    assert plant.model.opt.disableflags & int(_D.mjDSBL_ISLAND)
+    again = _with_islands(robot.make_plant(sc.plant_spec()))
+    np.testing.assert_array_equal(_stick_slip_states(plant, 60), _stick_slip_states(again, 60))
+
+
+def test_joints_in_any_order_are_reached_by_address() -> None:
+    """Joints and motors given in reverse order (addresses not consecutive) read and drive the same arm."""
+    model = build_model(NOMINAL)
+    ahead = MujocoPlant.eddm(NOMINAL)
+    behind = MujocoPlant(model, ("elbow", "shoulder"), ("elbow_motor", "shoulder_motor"), NOMINAL.u_max[::-1])
+    ahead.reset((0.3, -0.2), (0.1, 0.0))
+    behind.reset((-0.2, 0.3), (0.0, 0.1))
+    for k in range(20):
+        u = np.array([40.0 * math.sin(k), 5.0 * math.cos(k)])
+        ahead.step(u, 50, (0.0, 1.0))
+        behind.step(u[::-1], 50, (1.0, 0.0))
+        np.testing.assert_array_equal(behind.state, ahead.state[[1, 0, 3, 2]])
+
+
+def test_all_finite_is_numpys_answer() -> None:
+    """all_finite agrees with np.isfinite(...).all() on finite, NaN, +-inf and empty arrays."""
+    from models.plants import all_finite
+
+    cases = ([1.0, -2.0], [1.0, math.nan], [math.inf, 0.0], [0.0, -math.inf], [], [[1.0], [-math.inf]])
+    for a in cases:
+        arr = np.array(a, dtype=float)
+        assert all_finite(arr) == bool(np.isfinite(arr).all()), a

@@ -131,3 +131,43 @@ def test_a_registered_controller_runs_like_the_papers(monkeypatch):
     with pytest.raises(runner.ConfigError, match="paper's algorithms"):
         registry.register("ctc-pid", Pd, PdConfig)
     registry.unregister("my-pd")
+
+
+def test_plant_hook_runs_the_given_plant():
+    """run(spec, plant=...) simulates that plant: the robot's own plant gives the plain run bit for bit, a
+    plant of another arm (a payload the scenario does not name) gives other states."""
+    sc = Scenario(**SHORT, dist="Cf+Zu", zu_time=0.2)
+    spec = RunSpec.make("mpc-npla", sc)
+    plain = run(spec)
+    same = run(spec, plant=sc.robot_obj.make_plant(sc.plant_spec()))
+    for name in ("x", "u", "u_applied", "tau_ext"):
+        np.testing.assert_array_equal(getattr(same, name), getattr(plain, name), err_msg=name)
+    other = Scenario(**SHORT, dist="payload:2", zu_time=0.2)
+    loaded = run(spec, plant=other.robot_obj.make_plant(other.plant_spec()))
+    assert not np.array_equal(loaded.x, plain.x)
+    assert loaded.spec == spec and loaded.metrics["ise"] != plain.metrics["ise"]
+
+
+def test_measure_and_acted_hooks():
+    """measure(x) is what the controller gets (the true x is recorded); acted() is what u_applied and
+    tau_ext record, once per interval."""
+    spec = RunSpec.make("ctc-pid", Scenario(**SHORT))
+    plain = run(spec)
+    bias = np.array([0.01, -0.02, 0.0, 0.0])
+    seen, calls = [], []
+
+    def measure(x):
+        seen.append(x.copy())
+        return x + bias
+
+    def acted():
+        calls.append(len(calls))
+        return np.full(2, float(len(calls))), np.full(2, -1.0)
+
+    res = run(spec, measure=measure, acted=acted)
+    n = spec.scenario.n_samples
+    assert len(seen) == len(calls) == n
+    np.testing.assert_array_equal(np.array(seen), res.x[:n])  # measure saw the true states
+    assert not np.array_equal(res.x, plain.x)  # the controller acted on the biased measurement
+    np.testing.assert_array_equal(res.u_applied[:, 0], np.arange(1, n + 1))
+    np.testing.assert_array_equal(res.tau_ext, -1.0)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from bench.scenarios import Scenario, canonical_disturbance, default_horizon, parse_delay, parse_levels
-from models.errors import ConfigError
 from models.eddm.params import NOMINAL, P1
+from models.errors import ConfigError
 
 
 def test_cubic_reference_hits_levels_and_is_smooth():
@@ -78,3 +78,17 @@ def test_scenario_validation():
         Scenario(plant="bullet")
     with pytest.raises(ConfigError, match="levels"):
         Scenario(levels=((0, 0), (1, 1)))
+
+
+def test_realtime_fields_are_checked():
+    """delay_source is one of the modes; compute_scale in (0, 1e6] and only with a real-time mode."""
+    with pytest.raises(ConfigError, match=r"^delay_source: must be one of fixed, measured, trace, got 'x'"):
+        Scenario(delay_source="x")
+    with pytest.raises(ConfigError, match=r"^delay_source: must be one of .* got None$"):
+        Scenario(delay_source=None)
+    with pytest.raises(ConfigError, match=r"^compute_scale: applies to a real-time mode .* 'fixed'$"):
+        Scenario(compute_scale=2.0)
+    with pytest.raises(ConfigError, match=r"^compute_scale: must be a finite number in \(0, 1e\+06\]"):
+        Scenario(delay_source="measured", compute_scale=-1.0)
+    sc = Scenario(delay_source="measured", compute_scale=3)
+    assert sc.compute_scale == 3.0 and not sc.deterministic and Scenario().deterministic

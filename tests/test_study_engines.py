@@ -4,7 +4,6 @@ import importlib.util
 
 import pytest
 
-from bench.results import NONDETERMINISTIC
 from bench.study.driver import run_study
 from bench.study.engines import PoolEngine, VersionMismatch, check_versions, expected_versions
 from bench.study.loop import run_item
@@ -42,18 +41,11 @@ settle_window = 0.05
 FRAGILE = STUDY.replace('["ctc-pid", "mpc-npla"]', '["fragile-ctc", "ctc-pid"]')
 
 
-def stable_rows(out):
-    """Every row of a study folder, without the timing columns, sorted by run id."""
-    rows = read_table(out).to_pylist()
-    return sorted(
-        ({k: v for k, v in r.items() if k not in NONDETERMINISTIC} for r in rows), key=lambda r: r["run_id"]
-    )
-
-
 def _same(a, b):
+    """Two lists of stable rows (fixture stable_rows) are equal; else the run id and differing columns."""
     assert [r["run_id"] for r in a] == [r["run_id"] for r in b]
     for x, y in zip(a, b, strict=True):
-        diff = {k for k in x if x[k] != y[k] and not (x[k] != x[k] and y[k] != y[k])}  # NaN == NaN
+        diff = {k for k in x if x[k] != y[k]}
         assert not diff, (x["run_id"], diff)
 
 
@@ -62,7 +54,7 @@ def _run(study, out, engine, task_seconds=0.2, **kw):
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory):
+def reference(tmp_path_factory, stable_rows):
     """The study's rows on a pool of one worker."""
     out = tmp_path_factory.mktemp("ref")
     outcome = _run(parse_study(STUDY), out, PoolEngine(1, check_source=False))
@@ -70,20 +62,16 @@ def reference(tmp_path_factory):
     return stable_rows(out)
 
 
-def test_pool_of_two_gives_the_same_rows(reference, tmp_path):
+def test_pool_of_two_gives_the_same_rows(reference, tmp_path, stable_rows):
     """Two pool workers give the rows of one worker, and of running each item in this process."""
     study = parse_study(STUDY)
     _run(study, tmp_path / "two", PoolEngine(2, check_source=False))
     _same(stable_rows(tmp_path / "two"), reference)
-    here = sorted(
-        ({k: v for k, v in run_item(study, i).items() if k not in NONDETERMINISTIC} for i in study.items()),
-        key=lambda r: r["run_id"],
-    )
-    _same(here, reference)
+    _same(stable_rows([run_item(study, i) for i in study.items()]), reference)
 
 
 @needs_dask
-def test_dask_local_cluster_gives_the_same_rows(reference, tmp_path):
+def test_dask_local_cluster_gives_the_same_rows(reference, tmp_path, stable_rows):
     """A Dask LocalCluster of two workers gives the pool's rows; provenance names the engine and workers."""
     from bench.study.dask_engine import DaskEngine
     from bench.study.store import read_provenance
@@ -102,7 +90,7 @@ def _fragile_env(monkeypatch, tmp_path, mode):
 
 
 @pytest.fixture(scope="module")
-def fragile_reference(tmp_path_factory):
+def fragile_reference(tmp_path_factory, stable_rows):
     """The fragile study's rows when nothing is killed."""
     import tests.study_fragile  # noqa: F401
 
@@ -112,7 +100,7 @@ def fragile_reference(tmp_path_factory):
 
 
 @needs_dask
-def test_a_killed_dask_worker_loses_no_row(fragile_reference, tmp_path, monkeypatch):
+def test_a_killed_dask_worker_loses_no_row(fragile_reference, tmp_path, monkeypatch, stable_rows):
     """A Dask worker killed mid-study (SIGKILL from inside a run): its task is retried, every row is there."""
     from bench.study.dask_engine import DaskEngine
 
@@ -126,7 +114,9 @@ def test_a_killed_dask_worker_loses_no_row(fragile_reference, tmp_path, monkeypa
     _same(stable_rows(out), fragile_reference)
 
 
-def test_a_killed_pool_worker_is_retried_then_its_runs_fail(fragile_reference, tmp_path, monkeypatch):
+def test_a_killed_pool_worker_is_retried_then_its_runs_fail(
+    fragile_reference, tmp_path, monkeypatch, stable_rows
+):
     """Pool: a death is retried (rows equal); a task killing all workers becomes failed rows, others go on."""
     _fragile_env(monkeypatch, tmp_path, "once")
     _run(
@@ -180,7 +170,7 @@ def test_version_mismatch_is_an_error():
 
 
 @needs_dask
-def test_dask_engine_on_an_existing_scheduler(reference, tmp_path):
+def test_dask_engine_on_an_existing_scheduler(reference, tmp_path, stable_rows):
     """--address: a scheduler started elsewhere gives the same rows; the setup plugin reaches its workers."""
     import distributed
 

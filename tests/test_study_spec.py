@@ -153,6 +153,10 @@ def test_a_large_study_starts_at_once():
             "already carries a payload",
         ),
         (("samples = 3", "samples = 3\nsamples = 4"), "is not valid TOML"),
+        (
+            ("t_end = 0.4", 't_end = 0.4\ndelay_source = "measured"'),
+            "scenarios[0]: delay_source: a study takes the fixed delay only, got 'measured'",
+        ),
     ],
 )
 def test_bad_study_files_give_one_line_errors(change, message):

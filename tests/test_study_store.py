@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from bench.cli import main
-from bench.results import COLUMNS, NONDETERMINISTIC
+from bench.results import COLUMNS
 from bench.study.driver import Progress, run_study
 from bench.study.engines import PoolEngine
 from bench.study.report import LEADERBOARD_FILE, write_report
@@ -57,16 +57,6 @@ def results(tmp_path_factory):
     code = main(["robust", "--study", str(path), *args])
     assert code == 0
     return path, root / "out"
-
-
-def _stable(rows):
-    """Rows without the timing columns, NaN made comparable, sorted by run id."""
-
-    def clean(v):
-        return "nan" if isinstance(v, float) and math.isnan(v) else v
-
-    rows = ({k: clean(v) for k, v in r.items() if k not in NONDETERMINISTIC} for r in rows)
-    return sorted(rows, key=lambda r: r["run_id"])
 
 
 def test_parquet_reads_back_into_the_summary(results):
@@ -141,7 +131,7 @@ class _StopAfterFirst(PoolEngine):
         super().run(tasks, once, on_lost, note)
 
 
-def test_an_interrupted_study_resumes_to_the_same_rows(results, tmp_path):
+def test_an_interrupted_study_resumes_to_the_same_rows(results, tmp_path, stable_rows):
     """Rows finished before an interrupt are kept; --resume runs only the rest and ends with the same rows."""
     _, out = results
     study = parse_study(STUDY)
@@ -157,7 +147,7 @@ def test_an_interrupted_study_resumes_to_the_same_rows(results, tmp_path):
         run_study(other, part, PoolEngine(1, check_source=False), resume=True, progress=False)
     outcome = run_study(study, part, PoolEngine(1, check_source=False), resume=True, progress=False)
     assert outcome.complete and outcome.runs_this_session == study.n_runs - len(kept)
-    assert _stable(read_table(part).to_pylist()) == _stable(read_table(out).to_pylist())
+    assert stable_rows(part) == stable_rows(out)
     assert not list((part / "parts").glob("*.parquet"))  # compacted
 
 

@@ -90,3 +90,70 @@ def test_provenance_is_written(tmp_path):
     assert prov["grid"] == "mine" and prov["n_runs"] == 1
     assert {"mujoco", "numpy", "proxsuite"} <= set(prov["versions"])
     assert prov["cpu"] and prov["commit"]
+
+
+def started_run(spec):
+    """bench.runner.run, after leaving a file named by the time it started and the run id (pool test)."""
+    import os
+    import time
+    from pathlib import Path
+
+    from bench.runner import run
+
+    (Path(os.environ["EDDM_SWEEP_ORDER_DIR"]) / f"{time.monotonic_ns():020d}-{spec.run_id()}").touch()
+    return run(spec)
+
+
+def test_expected_cost_ranks_longer_and_predictive_runs_higher():
+    """The scheduling estimate grows with the horizon t_end and with a predictive controller's N x Nu."""
+    short, long = Scenario(**SHORT), Scenario(**{**SHORT, "t_end": 0.6})
+    cost = sweep_mod.expected_cost
+    assert cost(RunSpec.make("ctc-pid", long)) > cost(RunSpec.make("ctc-pid", short))
+    assert cost(RunSpec.make("mpc-npla", short, Nu=2)) > cost(RunSpec.make("ctc-pid", short))
+    assert cost(RunSpec.make("mpc-npla", short, Nu=3)) > cost(RunSpec.make("mpc-npla", short, Nu=2))
+    assert cost(RunSpec("no-such-algo", short)) == 0.0
+
+
+def test_the_pool_hands_out_the_longest_runs_first(tmp_path, monkeypatch):
+    """With two workers the first two runs started are the two of highest expected cost; rows do not
+    depend on the order."""
+    monkeypatch.setenv("EDDM_SWEEP_ORDER_DIR", str(tmp_path))
+    specs = [RunSpec.make("ctc-pid", Scenario(**{**SHORT, "t_end": 0.3 + 0.05 * i})) for i in range(5)]
+    rows = sweep(specs, tmp_path / "out", jobs=2, progress=False, run_fn=started_run)
+    started = [p.name.split("-", 1)[1] for p in sorted(tmp_path.glob("0*"))]
+    assert len(started) == 5
+    assert set(started[:2]) == {specs[4].run_id(), specs[3].run_id()}
+    assert [r["run_id"] for r in rows] == [s.run_id() for s in specs]  # returned in grid order
+
+
+def test_deterministic_column(tmp_path):
+    """runs.csv says which runs are reproducible: False for --delay measured only, read back as booleans;
+    deterministic_rows (what golden comparisons may use) leaves the measured run out; a failed row
+    keeps its scenario's value."""
+    from bench.results import deterministic_rows, failed_row
+
+    sc = Scenario(**SHORT)
+    fixed = RunSpec.make("ctc-pid", sc)
+    measured = RunSpec.make("ctc-pid", Scenario(**SHORT, delay_source="measured"))
+    rows = sweep([fixed, measured], tmp_path / "o", progress=False)
+    assert [r["deterministic"] for r in rows] == [True, False]
+    back = ResultsFile(tmp_path / "o" / "runs.csv").read()
+    assert sorted((r["run_id"], r["deterministic"]) for r in back) == sorted(
+        [(fixed.run_id(), True), (measured.run_id(), False)]
+    )
+    assert all(type(r["deterministic"]) is bool for r in back)
+    assert [r["run_id"] for r in deterministic_rows(back)] == [fixed.run_id()]
+    assert failed_row(measured, "x")["deterministic"] is False and failed_row(fixed, "x")["deterministic"]
+
+
+def test_a_bad_boolean_is_an_unparsable_row(tmp_path):
+    """A deterministic field that is not True or False makes its row unparsable, with the reason."""
+    rows = sweep(_specs()[:1], tmp_path / "o", progress=False)
+    path = tmp_path / "o" / "runs.csv"
+    text = path.read_text()
+    lines = text.splitlines(keepends=True)
+    lines.append(lines[1].replace(",True,", ",maybe,"))
+    path.write_text("".join(lines))
+    good, bad = ResultsFile(path).scan()
+    assert [r["run_id"] for r in good] == [rows[0]["run_id"]]
+    assert len(bad) == 1 and "deterministic: 'maybe' is not True or False" in bad[0]

@@ -1,5 +1,6 @@
 """Tests of sweep robustness: signals, orphans, crashed workers, exit codes, the folder lock, bad files."""
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -28,11 +29,12 @@ TINY_GRID = (
 
 
 def tiny_specs(n: int = 4) -> list[RunSpec]:
-    """n distinct closed-loop runs (status ok) of about 10 ms each."""
+    """n distinct closed-loop runs (status ok) of about 10 ms each, of one expected cost (the pool
+    hands them out in this order: the tests below pick which run sleeps or crashes by its index)."""
     return [
         RunSpec.make(
             "ctc-pid",
-            Scenario(levels=((0.0, 0.0), (0.3, 0.4)), t_changes=(0.05,), t_move=0.2, t_end=0.3 + 0.05 * i),
+            Scenario(levels=((0.0, 0.0), (0.3, 0.4)), t_changes=(0.05,), t_move=0.2 + 0.01 * i, t_end=0.3),
         )
         for i in range(n)
     ]
@@ -245,10 +247,13 @@ def test_a_crashed_worker_is_replaced_and_its_run_retried(tmp_path, monkeypatch)
     assert len(_rows(tmp_path / "out")) == 4
 
 
-def test_unknown_algorithm_in_the_worker_is_a_failed_row(tmp_path):
-    """A controller registered only in the driver is a failed row with the fix, not an exception."""
+@pytest.mark.parametrize("method", ["spawn", "fork"])
+def test_a_driver_only_algorithm_in_the_workers(tmp_path, monkeypatch, method):
+    """A controller registered only in the driver: a spawned worker does not know it (a failed row with the
+    fix, not an exception); a forked worker inherits it and runs it as this process does."""
     from controllers import registry
 
+    monkeypatch.setattr(sweep_mod, "START_METHOD", method)
     entry = registry.entry("ctc-pid")
     registry.register(type(entry)(**{**entry.__dict__, "name": "driver-only-ctc"}))
     try:
@@ -259,11 +264,15 @@ def test_unknown_algorithm_in_the_worker_is_a_failed_row(tmp_path):
         registry.unregister("driver-only-ctc")
     by_algo = {r["algo"]: r for r in rows}
     assert by_algo["ctc-pid"]["status"] == "ok"
-    bad = by_algo["driver-only-ctc"]
-    assert bad["status"] == "failed" and bad["run_id"] == specs[0].run_id()
+    driver_only = by_algo["driver-only-ctc"]
+    assert driver_only["run_id"] == specs[0].run_id()
+    if method == "fork":
+        assert driver_only["status"] == "ok" and driver_only["ise"] == by_algo["ctc-pid"]["ise"]
+        return
+    assert driver_only["status"] == "failed"
     assert (
         "unknown algorithm in the worker process: register it through the eddm_bench.controllers "
-        in (bad["reason"])
+        in (driver_only["reason"])
     )
 
 
@@ -486,11 +495,17 @@ def test_an_aborted_sweep_keeps_rows_already_sent(tmp_path, monkeypatch):
 
 
 def _spawned_children(pid: int) -> set[int]:
+    """The sweep workers of process pid: its children that are spawned interpreters or forks of it."""
     found = set()
+    try:
+        own = (Path("/proc") / str(pid) / "cmdline").read_bytes()
+    except OSError:
+        return found
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
             ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
-            if ppid == pid and b"spawn_main" in (stat.parent / "cmdline").read_bytes():
+            cmdline = (stat.parent / "cmdline").read_bytes()
+            if ppid == pid and (b"spawn_main" in cmdline or cmdline == own):
                 found.add(int(stat.parent.name))
         except (OSError, ValueError, IndexError):
             continue
@@ -523,3 +538,59 @@ def test_ctrl_c_stops_the_sweep_cli(tmp_path):
     assert code == 130 and elapsed < 1.0, (code, elapsed, err)
     assert err.strip().splitlines()[-1].startswith("interrupted (SIGINT); finished runs are kept in ")
     assert _rows(out) == [] and (out / "runs.csv").exists()
+
+
+def inspecting_run(spec: RunSpec):
+    """bench.runner.run, after writing the files this worker holds open (``fds-PID``) and, in mode
+    ``sigterm`` (as marked_run's modes), sending itself SIGTERM (a worker must die of it)."""
+    d = Path(os.environ[ENV])
+    names = []
+    for fd in Path("/proc/self/fd").iterdir():
+        with contextlib.suppress(OSError):
+            names.append(os.readlink(fd))
+    (d / f"fds-{os.getpid()}").write_text("\n".join(names))
+    mode_file = d / f"mode-{spec.run_id()}"
+    if mode_file.exists() and mode_file.read_text() == "sigterm":
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5.0)  # only reached if SIGTERM was caught: the run would then finish ok
+    return run(spec)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="workers are forked on Linux only")
+def test_forked_workers_keep_no_lock_and_die_of_sigterm(tmp_path, monkeypatch):
+    """A forked worker closes its copy of the folder lock and of the other workers' pipes, and does not
+    inherit the sweep's SIGTERM handler: SIGTERM kills it (a crash, retried, then a failed row)."""
+    import threading
+
+    assert threading.active_count() > 1 or sweep_mod.start_method() == "fork"
+    monkeypatch.setattr(sweep_mod, "START_METHOD", "fork")
+    d = tmp_path / "d"
+    d.mkdir()
+    monkeypatch.setenv(ENV, str(d))
+    specs = tiny_specs(4)
+    _modes(d, specs, {3: "sigterm"})
+    rows = sweep(specs, tmp_path / "out", jobs=2, progress=False, run_fn=inspecting_run)
+    by_id = {r["run_id"]: r for r in rows}
+    bad = by_id[specs[3].run_id()]
+    assert bad["status"] == "failed" and "killed by SIGTERM" in bad["reason"], bad["reason"]
+    assert all(by_id[s.run_id()]["status"] == "ok" for s in specs[:3])
+    held = [p.read_text() for p in d.glob("fds-*")]
+    assert len(held) >= 2 and not any(sweep_mod.LOCK_FILE in h for h in held)  # one file per worker that ran
+
+
+def test_start_method_forks_only_a_single_threaded_process(monkeypatch):
+    """fork on Linux with one thread; spawn while another thread runs (or off Linux); START_METHOD forces."""
+    import threading
+
+    release = threading.Event()
+    other = threading.Thread(target=release.wait, daemon=True)
+    other.start()
+    try:
+        assert sweep_mod.start_method() == "spawn"
+    finally:
+        release.set()
+        other.join()
+    if threading.active_count() == 1:
+        assert sweep_mod.start_method() == ("fork" if sys.platform.startswith("linux") else "spawn")
+    monkeypatch.setattr(sweep_mod, "START_METHOD", "spawn")
+    assert sweep_mod.start_method() == "spawn"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from bench.paper.claims import check_claims
 from bench.paper import paper_grid
-from bench.results import ResultsFile
+from bench.results import ResultsFile, deterministic_rows
 from bench.runner import RunSpec
 from bench.sweep import RUNS_FILE, sweep
 from models.errors import EddmError
@@ -33,7 +33,8 @@ def from_results(results: Path | list[Path]) -> tuple[dict[str, dict], list[str]
     """Golden entries of one or more results folders, and one line per problem row (unparsable or
     duplicated, also across folders: e.g. ``results/paper`` and ``results/paper-euler`` together).
 
-    Of a label given by several rows, the first is taken (and reported). Raises EddmError, one line,
+    Rows that are not deterministic (``--delay measured``) are left out. Of a label given by several
+    rows, the first is taken (and reported). Raises EddmError, one line,
     when there is nothing to read: no such folder, not a folder, no runs.csv, or a runs.csv that is
     not a results file at all (not UTF-8, empty, a cut header; see ResultsFile.scan).
     """
@@ -53,7 +54,7 @@ def from_results(results: Path | list[Path]) -> tuple[dict[str, dict], list[str]
                 f"results: no {RUNS_FILE} in {folder}; run `python -m bench sweep --out {folder}` first"
             )
         found, bad = ResultsFile(path).scan()
-        rows += found
+        rows += deterministic_rows(found)  # a measured-delay run is timed on this machine: never golden
         problems += [f"! unparsable row in {path}: {b}" for b in bad]
     counts = Counter(r["label"] for r in rows)
     where = " and ".join(str(f / RUNS_FILE) for f in folders)

@@ -1,27 +1,24 @@
 """The perturbed closed loop: the plant behind imperfect actuators and sensors, and one perturbed run.
 
 :func:`perturbed_run` is :func:`bench.runner.run` with a :class:`bench.study.perturbations.Sample`
-applied to the plant side only: the controller is built from the nominal context
-(``spec.context()``) exactly as in the runner, the plant's model is perturbed through MjSpec
-(:mod:`models.perturb`) and wrapped in a :class:`PerturbedPlant`. With the nominal sample it
-gives the runner's result bit for bit (tests/test_study_loop.py), and it reuses the runner's
-metrics and status classes (:func:`bench.runner.compute_metrics`, :func:`bench.runner.classify`).
-The recorded states are the plant's true ones, so ISE and errors measure the real tracking.
+applied to the plant side only, through the runner's hooks (``plant``, ``measure``, ``acted``):
+the controller is built from the nominal context (``spec.context()``) by the runner itself, the
+plant's model is perturbed through MjSpec (:mod:`models.perturb`) and wrapped in a
+:class:`PerturbedPlant`. It is the runner's own loop, metrics and status classes, so with the
+nominal sample it gives the runner's result bit for bit (tests/test_study_loop.py). The recorded
+states are the plant's true ones, so ISE and errors measure the real tracking.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections import deque
 
 import numpy as np
 
-from bench.runner import MAX_VELOCITY, RunResult, RunSpec, classify, compute_metrics
+from bench.runner import RunResult, RunSpec, run
 from bench.scenarios import Scenario
 from bench.study.perturbations import PLANT_KINDS, Sample
-from controllers.base import Diagnostics, Reference
-from controllers.registry import make_controller
 from models.errors import ConfigError
 from models.robots import CF_FRACTION, Robot
 
@@ -101,6 +98,10 @@ class PerturbedPlant:
         """Mean torque sent to the plant over the last interval (before its clipping) [N m], (n,)."""
         self.external = np.zeros(n)
         """Mean external torque over the last interval, pulses included [N m], (n,)."""
+
+    def acted(self) -> tuple[np.ndarray, np.ndarray]:
+        """What acted over the last interval, (:attr:`applied`, :attr:`external`): the runner's ``acted``."""
+        return self.applied, self.external
 
     # -- the Plant verbs ----------------------------------------------------------------------
     def reset(self, q, qd, t: float = 0.0) -> None:  # noqa: ANN001
@@ -276,110 +277,21 @@ def _needs_wrapper(sample: Sample) -> bool:
 
 
 def perturbed_run(spec: RunSpec, sample: Sample) -> RunResult:
-    """Simulate one closed loop (as :func:`bench.runner.run`) with ``sample`` applied to the plant.
+    """Simulate one closed loop (:func:`bench.runner.run`) with ``sample`` applied to the plant.
 
-    ``result.x`` holds the plant's true states, ``result.u_applied`` the mean torque sent to the
-    plant over each interval and ``result.tau_ext`` the mean external torque (pulses included).
-    A model that cannot be built raises ConfigError, as the runner does.
+    The runner's own loop runs, with its hooks: the (model-perturbed) plant of :func:`build_plant`,
+    behind a :class:`PerturbedPlant` when the sample has actuator or sensor effects, whose
+    :meth:`~PerturbedPlant.measure` the controller sees. ``result.x`` holds the plant's true
+    states, ``result.u_applied`` the mean torque sent to the plant over each interval and
+    ``result.tau_ext`` the mean external torque (pulses included). A model that cannot be built
+    raises ConfigError, as the runner does.
     """
-    from models.plants import substeps
-
-    wall0 = time.perf_counter()
     sc = spec.scenario
-    robot = sc.robot_obj
-    nj = robot.n
-    n_sub = substeps(sc.Tc, sc.Tp)
-    ctx = spec.context()
-    controller = make_controller(spec.algo, sc.Tc, spec.controller_options(), ctx.robot)
-    plant = build_plant(robot, sc, sample)
-    wrapped = PerturbedPlant(plant, sample, sc.Tc, sc.t_end) if _needs_wrapper(sample) else None
-    if wrapped is not None:
-        plant = wrapped
-    n = sc.n_samples
-    H = int(controller.horizon)
-    t_ref = np.arange(n + H + 1) * sc.Tc
-    q_r, qd_r, qdd_r = sc.reference(t_ref)
-    x0 = np.concatenate([q_r[0], np.zeros(nj)])
-    plant.reset(x0[:nj], x0[nj:])
-    controller.reset(x0, np.zeros(nj))
-
-    xs = np.full((n + 1, 2 * nj), np.nan)
-    us = np.full((n, nj), np.nan)
-    ua = np.full((n, nj), np.nan)
-    te = np.zeros((n, nj))
-    cs = np.full(n, np.nan)
-    diags: list[Diagnostics] = []
-    pending: deque[np.ndarray] = deque(np.zeros(nj) for _ in range(sc.delay))
-    status, reason = "ok", ""
-    perf = time.perf_counter
-    k_done = 0
-    for k in range(n + 1):
-        x = plant.state
-        xs[k] = x
-        if not np.all(np.isfinite(x)) or np.abs(x[nj:]).max() > MAX_VELOCITY:
-            status, reason = (
-                "failed",
-                f"diverged at t = {k * sc.Tc:.4f} s: state {np.array2string(x, precision=3)}",
-            )
-            break
-        if k == n:
-            k_done = n
-            break
-        ref = Reference(q_r[k : k + H + 1], qd_r[k : k + H + 1], qdd_r[k : k + H + 1])
-        y = x if wrapped is None else wrapped.measure(x)
-        t0 = perf()
-        try:
-            res = controller.step(y, ref)
-        except Exception as exc:  # a controller bug must not take the study down
-            status, reason = (
-                "failed",
-                f"controller error at t = {k * sc.Tc:.4f} s: {type(exc).__name__}: {exc}",
-            )
-            break
-        cs[k] = perf() - t0
-        u = np.asarray(res.u, dtype=float)
-        if u.shape != (nj,) or not np.all(np.isfinite(u)):
-            status, reason = "failed", f"non-finite torque or wrong shape {u.shape} at t = {k * sc.Tc:.4f} s"
-            break
-        us[k] = u
-        diags.append(res.diagnostics)
-        if sc.delay:
-            pending.append(u)
-            u_now = pending.popleft()
-        else:
-            u_now = u
-        tau = sc.external_torque(k * sc.Tc)
-        try:
-            plant.step(u_now, n_sub, tau if tau.any() else None)
-        except Exception as exc:  # e.g. MuJoCo's numerical blow-up: the run failed, the study goes on
-            status, reason = "failed", f"plant error at t = {k * sc.Tc:.4f} s: {exc}"
-            k_done = k + 1
-            xs[k + 1] = np.nan
-            ua[k] = u_now
-            te[k] = tau
-            break
-        ua[k] = u_now if wrapped is None else wrapped.applied
-        te[k] = tau if wrapped is None else wrapped.external
-        k_done = k + 1
-
-    result = RunResult(
-        spec=spec,
-        t=np.arange(n + 1) * sc.Tc,
-        x=xs,
-        q_ref=q_r[: n + 1],
-        u=us,
-        u_applied=ua,
-        tau_ext=te,
-        compute_s=cs,
-        diagnostics=diags,
-        status=status,
-        reason=reason,
-    )
-    result.metrics = compute_metrics(result, k_done)
-    if result.status == "ok":
-        result.status, result.reason = classify(result)
-    result.wall_s = time.perf_counter() - wall0
-    return result
+    plant = build_plant(sc.robot_obj, sc, sample)
+    if not _needs_wrapper(sample):
+        return run(spec, plant=plant)
+    wrapped = PerturbedPlant(plant, sample, sc.Tc, sc.t_end)
+    return run(spec, plant=wrapped, measure=wrapped.measure, acted=wrapped.acted)
 
 
 def settled_error(result: RunResult, window: float) -> float:

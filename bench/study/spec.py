@@ -320,6 +320,12 @@ def parse_study(text: str, source: str = "<study>", default_name: str = "study")
                     {**scen, "robot": robot.key, "algo": a, **options.get(a, {})}, f"scenarios[{i}]"
                 )
                 sc = spec.scenario
+                if sc.delay_source != "fixed":
+                    raise ConfigError(
+                        f"scenarios[{i}]: delay_source: a study takes the fixed delay only, got "
+                        f"{sc.delay_source!r} (the perturbed plant is stepped once per control interval, "
+                        "and its rows must replay bit for bit)"
+                    )
                 if "payload" in perturbations.kinds and sc.payload is not None:
                     raise ConfigError(
                         f"scenarios[{i}]: dist {sc.dist!r} already carries a payload; the payload "

@@ -89,7 +89,7 @@ def columns(study: Study) -> tuple[tuple[str, type], ...]:
 def schema(study: Study):  # noqa: ANN201 - a pyarrow.Schema
     """The Parquet schema of a study's rows, with the study in its metadata."""
     pa = _pa()
-    types = {str: pa.string(), int: pa.int64(), float: pa.float64()}
+    types = {str: pa.string(), int: pa.int64(), float: pa.float64(), bool: pa.bool_()}
     meta = {
         "study_toml": study.text,
         "study_identity": study.identity(),
@@ -110,6 +110,8 @@ def to_table(rows: list[dict[str, Any]], sch):  # noqa: ANN001, ANN201
             arrays.append(pa.array([float(r.get(f.name, math.nan)) for r in rows], f.type))
         elif pa.types.is_integer(f.type):
             arrays.append(pa.array([int(r.get(f.name, 0)) for r in rows], f.type))
+        elif pa.types.is_boolean(f.type):
+            arrays.append(pa.array([bool(r.get(f.name, True)) for r in rows], f.type))
         else:
             arrays.append(pa.array([str(r.get(f.name, "")) for r in rows], f.type))
     return pa.Table.from_arrays(arrays, schema=sch)

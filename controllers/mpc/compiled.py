@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -28,7 +29,6 @@ from controllers.mpc.prediction import Prediction
 from controllers.mpc.problem import Layout, StepProblem
 from models.errors import EddmError
 from models.fast import mpc as fm
-from models.fast import recorder
 from models.fast.qp import GI_STATUS
 from models.robot import EulerModel
 
@@ -40,8 +40,49 @@ _F64 = np.dtype(np.float64)
 GOLDFARB_IDNANI = "goldfarb-idnani"
 """The compiled QP backend's name (controllers.qp)."""
 _STATUSES = fm.STATUSES
-make_diagnostics = recorder(Diagnostics)
-make_result = recorder(StepResult)
+_new = object.__new__
+
+
+def _result(u: np.ndarray, diagnostics: Diagnostics) -> StepResult:
+    """``StepResult(u, diagnostics)``, built as :func:`_diagnostics` builds its record (0.25 us, not 0.5)."""
+    res = _new(StepResult)
+    f = res.__dict__
+    f["u"] = u
+    f["diagnostics"] = diagnostics
+    return res
+
+
+def _diagnostics(
+    status: str,
+    iterations: int,
+    active: tuple[str, ...],
+    t_free_us: float,
+    t_lin_us: float,
+    t_opt_us: float,
+    predicted: np.ndarray | None,
+    fallback: str | None,
+    cost: float,
+    degraded: bool,
+) -> Diagnostics:
+    """``Diagnostics(...)`` from its ten fields in order, built fast (the per-sample record).
+
+    The frozen dataclass's ``__init__`` sets each field through ``object.__setattr__`` (about
+    1.2 us); this fills the new instance's ``__dict__`` directly (about 0.3 us). Nothing is
+    validated; ``tests/test_fast_mpc.py`` checks the result equals the dataclass's own.
+    """
+    d = _new(Diagnostics)
+    f = d.__dict__
+    f["status"] = status
+    f["iterations"] = iterations
+    f["active"] = active
+    f["t_free_us"] = t_free_us
+    f["t_lin_us"] = t_lin_us
+    f["t_opt_us"] = t_opt_us
+    f["predicted"] = predicted
+    f["fallback"] = fallback
+    f["cost"] = cost
+    f["degraded"] = degraded
+    return d
 
 
 class CompiledPrediction(Prediction):
@@ -225,12 +266,11 @@ class FusedEddmStep:
         self.ctrl = ctrl
         self.mode = mode
         self.n, self.N, self.nv = n, N, nv
-        self.P = ctrl.model.P
-        self.T = ctrl.model.Tc
         fl = fm.FusedLayout(n, N, Nu, d, lay.qp_n, lay.qp_n_in)
         self.layout = fl
         self.F, self.I = fl.F, fl.I
         v = fl.view
+        v("P")[:] = ctrl.model.P  # the compiled EDDM model's constants, copied: the model is fixed
         v("psi")[:] = lay.psi
         v("lam")[:] = lay.lam
         v("umax")[:] = lay.umax
@@ -245,6 +285,7 @@ class FusedEddmStep:
         scal[fm.SCAL_SMOOTH] = cfg.v_smoothing if ctrl.estimator.enabled else 0.0
         scal[fm.SCAL_RHO] = cfg.slack_penalty
         scal[fm.SCAL_TOL] = cfg.tol
+        scal[fm.SCAL_T] = ctrl.model.Tc
         nq, n_in = lay.qp_n, lay.qp_n_in
         v("hqp")[:] = lay.Hqp.ravel()
         v("gqp")[:] = lay.gqp
@@ -285,13 +326,9 @@ class FusedEddmStep:
             v("ub"),
         )
         self.buffers = (v("M", (nN, nv)), v("G", (nv, nv)), v("mtpsi", (nv, nN)), v("K1", (n, nN)))
-        self._names: dict[int, tuple[str, ...]] = {}
-        self._xshape = (2 * n,)
-        self._pshape = (N, n)
-        self._npred = n + nN
-        self._nout = n + nN + 1
-        self.stepped = False
-        """Whether a sample has been computed since reset (for the lazy last_problem)."""
+        self._names: dict[int, tuple[str, ...]] = {0: ()}
+        """Active-set names by the kernel's key (I[I_ACT_KEY]); their order is fixed per optimiser."""
+        self.step = self._bind()
 
     # -- state ---------------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -303,7 +340,6 @@ class FusedEddmStep:
         I[fm.I_HAS_PLAN] = 0
         self.layout.view("vf")[:] = 0.0
         self.layout.view("xprev")[:] = 0.0
-        self.stepped = False
 
     @property
     def k(self) -> int:
@@ -337,9 +373,9 @@ class FusedEddmStep:
             prob.e = self._e.copy()
         return prob
 
-    def _active(self, na: int) -> tuple[str, ...]:
-        """The names of the active set the kernel reported (cached by its bit key: one optimiser per controller)."""
-        codes = self.I[fm.I_ACT : fm.I_ACT + na].tolist()
+    def _active(self) -> tuple[str, ...]:
+        """The names of the active set the kernel reported, cached by its bit key (one optimiser each)."""
+        codes = self.I[fm.I_ACT : fm.I_ACT + self.I[fm.I_NACT]].tolist()
         n = self.n
         names = tuple(f"{fm.ACTIVE_KINDS[c // n]}[{c % n}]" for c in codes)
         self._names[int(self.I[fm.I_ACT_KEY])] = names
@@ -364,54 +400,81 @@ class FusedEddmStep:
         return f"{label} failed (QpSolveError: {msg})"
 
     # -- the step ------------------------------------------------------------------------------------
-    def step(self, x: np.ndarray, ref: Reference) -> StepResult:
-        """Measured ``x(k)`` (2n,) and the reference window (rows k..k+N) -> torque u(k) [N m]."""
-        if type(x) is not np.ndarray:
-            x = np.asarray(x, dtype=float)
-        if x.shape != self._xshape:
-            raise EddmError(f"x: must be a state [q; qd] of shape ({2 * self.n},), got {x!r}")
-        q = ref.q
-        if type(q) is not np.ndarray:
-            q = np.asarray(q, dtype=float)
-        if len(q) <= self.N:
-            raise EddmError(
-                f"ref: the reference window needs N + 1 = {self.N + 1} rows (samples k..k+N), got {len(q)}"
-            )
-        I = self.I
-        out = np.empty(self._nout)  # the torque, then the prediction: the result's own arrays
-        code = fm.eddm_step(self.P, self.T, self.F, I, x, q, out)
-        self.stepped = True
-        ctrl = self.ctrl
-        note = None
-        if code == fm.QP_READY:  # MPC-NPLn on a Python backend: it solves the QP, the kernel goes on
-            tq = _now()
+    def _bind(self) -> Callable[[np.ndarray, Reference], StepResult]:
+        """The per-sample ``step(x, ref)`` (the instance's ``step``, and the controller's; see below).
+
+        ``step``: the measured ``x(k)`` (2n,) and the reference window (rows k..k+N) -> the torque
+        u(k) [N m]: one :func:`models.fast.mpc.eddm_step` call, then the result's record. The
+        torque and the prediction are views of one fresh array the kernel filled (the caller may
+        keep them); the kernel returns the rest of the record by value. A closure, so that a
+        sample costs no attribute look-ups; anything but a fused success (MPC-NPLn's Python QP
+        backend, a fused failure, the Python optimisers) goes on in ordinary methods.
+        """
+        F, I = self.F, self.I
+        n, N = self.n, self.N
+        xshape, oshape = (2 * n,), (N + 1, n)
+        names, statuses = self._names, _STATUSES
+        kernel = fm.eddm_step
+        ndarray, empty, asarray = np.ndarray, np.empty, np.asarray
+        diagnostics, result = _diagnostics, _result
+        finish = self._finish
+        prepare = self.mode == fm.MODE_PREPARE  # the kernel only prepares: the Python optimisers follow
+
+        def step(x: np.ndarray, ref: Reference) -> StepResult:
+            if type(x) is not ndarray:
+                x = asarray(x, dtype=float)
+            if x.shape != xshape:
+                raise EddmError(f"x: must be a state [q; qd] of shape ({2 * n},), got {x!r}")
+            q = ref.q
+            if type(q) is not ndarray:
+                q = asarray(q, dtype=float)
+            if len(q) <= N:
+                raise EddmError(
+                    f"ref: the reference window needs N + 1 = {N + 1} rows (samples k..k+N), got {len(q)}"
+                )
+            out = empty(oshape)  # the torque, then the prediction: the result's own arrays
+            code, status, iters, key, t_free, t_lin, t_opt, cost = kernel(F, I, x, q, out)
+            if code or prepare:
+                return finish(code, out)
             try:
-                sol = ctrl.layout.qp_backend().solve(*self._qp_views)
-            except Exception as exc:  # as the fallback chain: any backend failure falls back
-                I[fm.I_T_OPT] += _now() - tq
-                return self._python_optimiser(fm.FAIL_EXT, f"{type(exc).__name__}: {exc}")
+                active = names[key]
+            except KeyError:  # an active set not seen before: its names once
+                active = self._active()
+            pred = out[1:]
+            diag = diagnostics(statuses[status], iters, active, t_free, t_lin, t_opt, pred, None, cost, False)
+            return result(out[0], diag)
+
+        return step
+
+    def _external_qp(self, out: np.ndarray) -> StepResult:
+        """MPC-NPLn on a Python QP backend: the kernel stopped with the QP (23) assembled; the backend solves
+        it and :func:`models.fast.mpc.npln_finish` goes on from its answer."""
+        I = self.I
+        ctrl = self.ctrl
+        tq = _now()
+        try:
+            sol = ctrl.layout.qp_backend().solve(*self._qp_views)
+        except Exception as exc:  # as the fallback chain: any backend failure falls back
             I[fm.I_T_OPT] += _now() - tq
-            I[fm.I_ITERS] = sol.iterations
-            note = sol.note
-            code = fm.npln_finish(self.F, I, sol.x, out)
-        if code == 0 and self.mode != fm.MODE_PREPARE:
-            ctrl._last_problem = None
-            n = self.n
-            status, iters, na, t_free, t_lin, t_opt = I[fm.I_STATUS : fm.I_T_OPT + 1].tolist()
-            active = self._names.get(I[fm.I_ACT_KEY]) if na else ()
-            diag = make_diagnostics(
-                _STATUSES[status],
-                iters,
-                self._active(na) if active is None else active,
-                t_free * 1e-3,
-                t_lin * 1e-3,
-                t_opt * 1e-3,
-                out[n : self._npred].reshape(self._pshape),
-                None if note is None else f"{ctrl.chain.stages[0][0]}: {note}",
-                out[self._npred],
-                False,
-            )
-            return make_result(out[:n], diag)
+            return self._python_optimiser(fm.FAIL_EXT, f"{type(exc).__name__}: {exc}")
+        I[fm.I_T_OPT] += _now() - tq
+        I[fm.I_ITERS] = sol.iterations
+        code, status, iters, key, t_free, t_lin, t_opt, cost = fm.npln_finish(self.F, I, sol.x, out)
+        if code:
+            return self._python_optimiser(code)
+        active = self._names.get(key)
+        if active is None:
+            active = self._active()
+        note = None if sol.note is None else f"{ctrl.chain.stages[0][0]}: {sol.note}"
+        pred = out[1:]
+        diag = _diagnostics(_STATUSES[status], iters, active, t_free, t_lin, t_opt, pred, note, cost, False)
+        return _result(out[0], diag)
+
+    def _finish(self, code: int, out: np.ndarray) -> StepResult:
+        """A sample the kernel did not finish (its code): the Python QP backend (QP_READY), the Python
+        optimisers (0: MODE_PREPARE), or the rest of the chain after a fused failure."""
+        if code == fm.QP_READY:
+            return self._external_qp(out)
         return self._python_optimiser(code)
 
     def _python_optimiser(self, code: int, error: str | None = None) -> StepResult:
@@ -441,7 +504,7 @@ class FusedEddmStep:
         t3 = _now()
         N, n = self.N, self.n
         t_free, t_lin, t_opt = I[fm.I_T_FREE : fm.I_T_OPT + 1].tolist()
-        diag = make_diagnostics(
+        diag = _diagnostics(
             res.status,
             res.iterations,
             res.active,
@@ -453,4 +516,4 @@ class FusedEddmStep:
             res.cost,
             fell_back,
         )
-        return make_result(u.copy(), diag)
+        return _result(u.copy(), diag)

@@ -27,7 +27,7 @@ from controllers.mpc.prediction import Prediction
 from controllers.mpc.problem import Layout, StepProblem
 from models.errors import ConfigError, EddmError
 from models.eddm.params import LumpedParams
-from models.fast import compiled_model, resolve_kernel
+from models.fast import compiled_model, resolve_kernel, warm_up
 from models.fast import mpc as fm
 from models.robot import RobotModel, as_robot
 
@@ -63,6 +63,8 @@ class MpcController:
         self.kernel = resolve_kernel(config.kernel)
         """'python' (the readable reference path) or 'compiled' (the numba kernels)."""
         compiled = self.kernel == "compiled"
+        if compiled:  # compile or load every kernel now, not in the first (timed) step; once per process
+            warm_up()
         self.model = compiled_model(robot, Tc) if compiled else robot.discrete(Tc)
         self.Tc = self.model.Tc
         self.n = robot.n
@@ -85,6 +87,8 @@ class MpcController:
             self.prediction = pred_cls(self.model, self.layout, k1)
             self.history = TorqueHistory(config.delay, robot.u_max)
         self.chain = FallbackChain(self.stages())
+        if self.fused is not None:  # the fused kernel's closure answers step() (see FusedEddmStep._bind)
+            self.step = self.fused.step
         self.reset(np.zeros(2 * robot.n))
 
     # -- the optimisers, in fallback order -----------------------------------------------------------
@@ -121,9 +125,18 @@ class MpcController:
 
     @property
     def last_problem(self) -> StepProblem | None:
-        """The problem of the last step (state, v(k), torque history, references, free trajectory)."""
-        if self._last_problem is None and self.fused is not None and self.fused.stepped:
-            self._last_problem = self.fused.problem(committed=True)
+        """The problem of the last step (state, v(k), torque history, references, free trajectory).
+
+        On the fused path it is built from the kernel's workspace when asked for (once per sample),
+        unless the Python optimisers ran on it (they keep the one they solved).
+        """
+        fused = self.fused
+        if fused is not None:
+            k = fused.k  # the samples computed since reset
+            if k == 0:
+                return None
+            if self._last_problem is None or self._last_problem.k != k - 1:
+                self._last_problem = fused.problem(committed=True)
         return self._last_problem
 
     @last_problem.setter
@@ -168,7 +181,11 @@ class MpcController:
         self.last_problem = None
 
     def step(self, x: np.ndarray, ref: Reference) -> StepResult:
-        """Measured state ``x(k)`` (2n,) and the reference window (rows k..k+N) -> torque u(k) [N m]."""
+        """Measured state ``x(k)`` (2n,) and the reference window (rows k..k+N) -> torque u(k) [N m].
+
+        With the fused EDDM kernel the instance's ``step`` is :class:`FusedEddmStep`'s (bound by the
+        constructor); this method then delegates to it.
+        """
         if self.fused is not None:
             return self.fused.step(x, ref)
         t0 = _now()

@@ -92,10 +92,14 @@ def solve_npla(prob: StepProblem, lay: Layout, pred: Prediction) -> Solution:
 def solve_npln(prob: StepProblem, lay: Layout, pred: Prediction) -> Solution:
     """MPC-NPLn: the QP (23) with the linearised model (15), hard torque/rate and soft output limits."""
     pred.free(prob)
-    dU, eps, sol = lay.qp_solve(prob.up_t, pred.G, pred.MtPsi @ prob.e, pred.M, prob.Y0)
-    predicted = prob.Y0 + pred.M @ dU
-    r = prob.Yref - predicted
-    cost = float(r @ (lay.psi * r) + dU @ (lay.lam * dU))
+    dU, eps, sol = lay.qp_solve_npl(prob.up_t, pred.G, pred.MtPsi, prob.e, pred.M, prob.Y0)
+    if lay.compiled:  # the same sums in one kernel (in order, where numpy's BLAS may block them)
+        predicted = np.empty(lay.n * lay.N)
+        cost = lay._fq.npl_post(prob.Y0, pred.M, dU, prob.Yref, lay.psi, lay.lam, predicted)
+    else:
+        predicted = prob.Y0 + pred.M @ dU
+        r = prob.Yref - predicted
+        cost = float(r @ (lay.psi * r) + dU @ (lay.lam * dU))
     if eps is not None:
         cost += lay.config.slack_penalty * float(np.sum(eps) + eps @ eps)
     up = prob.up

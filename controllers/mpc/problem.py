@@ -75,6 +75,7 @@ class Layout:
             nv = self.nv
             self._rows_max = nv if self.ymax_t is not None else -1
             self._rows_min = (nv + n * N * (self.ymax_t is not None)) if self.ymin_t is not None else -1
+            self._empty = np.zeros(0)
 
     def _build_qp_layout(self) -> None:
         cfg, N, nv, n = self.config, self.N, self.nv, self.n
@@ -224,6 +225,28 @@ class Layout:
         # An accepted answer is within ANSWER_TOL of its box; project it onto the box exactly, so that a
         # rate limit holds to the last bit even after a loose-tolerance retry of the solver.
         np.clip(x, self.lb, self.ub, out=x)
+        return x[:nv], (x[nv:] if self.soft else None), sol
+
+    def qp_solve_npl(  # noqa: ANN201
+        self, up_t: np.ndarray, G: np.ndarray, MtPsi: np.ndarray, e: np.ndarray, M: np.ndarray, Y0: np.ndarray
+    ):
+        """:meth:`qp_solve` with ``b = M' Psi e``, its data filled by one kernel
+        (:func:`models.fast.qp.npl_fill`) on the compiled path."""
+        if not self.compiled:
+            return self.qp_solve(up_t, G, MtPsi @ e, M, Y0)
+        nv = self.nv
+        H, g, lo, hi, C = self.Hqp, self.gqp, self.lqp, self.uqp, self.Cqp
+        empty = self._empty
+        self._fq.npl_fill(
+            G, MtPsi, _f64(e), up_t, self.umax_t, M, _f64(Y0),
+            self.ymax_t if self.ymax_t is not None else empty,
+            self.ymin_t if self.ymin_t is not None else empty,
+            self._rows_max, self._rows_min, H, g, lo, hi, C,
+        )  # fmt: skip
+        sol = self.qp_backend().solve(H, g, C, lo, hi, self.lb, self.ub)
+        x = sol.x
+        self.check_answer(x, H, g, C, lo, hi)
+        np.clip(x, self.lb, self.ub, out=x)  # as in qp_solve
         return x[:nv], (x[nv:] if self.soft else None), sol
 
     def check_answer(

@@ -10,7 +10,9 @@ scalar results are bit-identical and matrix results equal to 1e-12 (``tests/test
   rollout with sensitivities and the paper's Euler plant, plus :class:`~models.fast.eddm.CompiledEddmModel`
   (the same :class:`models.robot.EulerModel` interface);
 - :mod:`models.fast.chain`: the articulated-body algorithm of a serial chain of hinges, read from
-  a Pinocchio model (the Menagerie arms' free trajectory);
+  a Pinocchio model (the Menagerie arms' free trajectory and rollouts), and
+  :mod:`models.fast.chain_derivatives`: its analytic derivatives (the linearisation (19)-(20) and
+  MPC-NO's exact sensitivities);
 - :mod:`models.fast.linalg`, :mod:`models.fast.qp`: small dense linear algebra, the QP polish and
   answer check, and a Goldfarb-Idnani dual active-set QP solver;
 - :mod:`models.fast.mpc`: the MPC's step response (29), condensed QP (23) and the fused
@@ -163,7 +165,8 @@ def compiled_model(robot: Any, Tc: float) -> Any:
     The EDDM's analytic model gets :class:`models.fast.eddm.CompiledEddmModel` (every method a
     kernel, fused MPC steps) unless its reference methods were replaced at run time
     (:func:`models.eddm.analytic.reference_unmodified`); a Pinocchio serial chain of revolute joints
-    gets :class:`models.fast.chain.CompiledChainModel` (compiled ABA); other arms keep their own model.
+    gets :class:`models.fast.chain.CompiledChainModel` (compiled ABA and its derivatives); other arms
+    keep their own model.
     """
     from models.eddm.analytic import EddmAnalytic, reference_unmodified
 

@@ -1,21 +1,32 @@
 """Compiled forward dynamics of a serial chain of hinges (the Menagerie arms), from a Pinocchio model.
 
 :func:`aba` is Featherstone's articulated-body algorithm (Rigid Body Dynamics Algorithms, 2008,
-Table 7.1) in scalar loops over 3-vectors and 3x3 blocks, spatial vectors angular part first.
-It reads the same Pinocchio ``Model`` the controller's :class:`models.pinocchio_model.PinocchioModel`
-wraps (joint placements, axes, link inertias, armature, gravity) and equals ``pinocchio.aba``
-to rounding (``tests/test_fast_chain.py``: 1e-12 relative). :class:`CompiledChainModel` puts
-it behind the :class:`models.robot.EulerModel` interface for the Euler step, the free
-trajectory (13) and the rollouts; the Jacobians and sensitivities stay Pinocchio's analytic
-derivatives (``computeABADerivatives``).
+Table 7.1) with every spatial quantity in world (base) coordinates (the algorithm is
+coordinate-free; Pinocchio's ``aba`` offers the same choice as ``Convention.WORLD``): a spatial
+vector or inertia then needs no transform between a link and its parent (the recursions become
+sums), at the price of one rotation of each link's inertia into world axes, and in a serial chain
+the articulated inertia is a running sum in local variables. Spatial vectors are angular part first,
+Plücker coordinates at the world origin. It reads the same Pinocchio ``Model`` the controller's
+:class:`models.pinocchio_model.PinocchioModel` wraps (joint placements, axes, link inertias,
+armature, gravity) and equals ``pinocchio.aba`` to rounding (``tests/test_fast_chain.py``:
+1e-12 relative). :class:`CompiledChainModel` puts it behind the :class:`models.robot.EulerModel`
+interface for the Euler step, the free trajectory (13) and the rollouts, and puts the analytic
+derivatives of :mod:`models.fast.chain_derivatives` behind its Jacobians (19)-(20) and the
+rollout with sensitivities of MPC-NO.
 
 Supported: every joint one-dof revolute (Pinocchio's RX, RY, RZ or RevoluteUnaligned), joint
 i's parent joint i - 1, q in Pinocchio's joint order. :func:`chain_constants` returns None for
 anything else, and the generic NumPy model is used.
 
-Constants ``K`` per joint (``STRIDE`` values): the placement's rotation (3x3, row-major) and
-translation (3), the axis (3), mass (1), centre of mass (3), rotational inertia about it (3x3),
-armature (1), viscous friction (1); then gravity (3).
+Each joint's frame is re-chosen once, in :func:`chain_constants`, so that its axis is z: frame
+i' = frame i Q_i with Q_i e_z = axis_i (a permutation for RX, RY, RZ, so no rounding),
+placements and inertias expressed in the primed frames. Joint i's world rotation is then
+``R_i = R_{i-1} Rp_i Rz(q_i)`` and its world axis ``z_i = (R_{i-1} Rp_i) e_z``.
+
+Constants ``K`` per joint (``STRIDE`` values, primed frames): the placement's rotation Rp (3x3,
+row-major) and translation r (3) in the parent's frame, mass m (1), centre of mass c (3),
+rotational inertia about it (6: xx, xy, xz, yy, yz, zz), armature (1), viscous friction (1);
+then gravity (3).
 """
 
 from __future__ import annotations
@@ -29,10 +40,54 @@ import numpy as np
 from models.fast import njit
 from models.robot import EulerModel
 
-STRIDE = 30
-WIDTH = 200
-"""Columns of aba's scratch W."""
-_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
+STRIDE = 24
+"""Constants per joint in ``K``; their offsets are the ``K_*`` below."""
+K_ROT, K_POS, K_MASS, K_COM, K_INERTIA, K_ARMATURE, K_FV = 0, 9, 12, 13, 16, 22, 23
+
+# Per-joint rows of the scratch ``W`` (n, WIDTH): the forward pass of :func:`kinematics` ...
+W_ROT = 0
+"""World rotation R_i of joint frame i' (9, row-major)."""
+W_POS = 9
+"""World position p_i of its origin (3)."""
+W_AXIS = 12
+"""Motion subspace S_i = [z_i; p_i x z_i] (6)."""
+W_VEL = 18
+"""Spatial velocity v_i (6)."""
+W_DAXIS = 24
+"""dS_i/dt = v_{i-1} x S_i (6); the velocity-product acceleration is c_i = (dS_i/dt) qd_i."""
+W_INERTIA = 30
+"""World inertia of link i: m, h = m c_w (3), rot. inertia about the origin I_O (6: xx xy xz yy yz zz)."""
+W_MOMENTUM = 40
+"""Its momentum I_i v_i (6)."""
+W_BIAS = 46
+"""v_i x* I_i v_i (6)."""
+W_KIN = 52
+"""Columns the forward pass fills; the algorithms keep their own quantities from here on."""
+# ... then aba's backward pass.
+W_U = 52
+"""U_i = I^A_i S_i (6)."""
+W_D = 58
+"""1 / D_i, D_i = S_i' U_i + armature_i (1)."""
+W_TAU = 59
+"""u_i - U_i' c_i, u_i = tau_i - S_i' p^A_i (1)."""
+WIDTH = 128
+"""Columns of the scratch W (also room for :mod:`models.fast.chain_derivatives`)."""
+
+_TO_Z = {
+    # Q with Q e_z = axis, a rotation (det +1) that only permutes: no rounding in Q' X Q.
+    "JointModelRX": np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]),
+    "JointModelRY": np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]),
+    "JointModelRZ": np.eye(3),
+}
+
+
+def _frame_to_z(axis: np.ndarray) -> np.ndarray:
+    """A rotation Q whose third column is the unit vector ``axis`` (Q e_z = axis)."""
+    z = axis / np.linalg.norm(axis)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
 
 
 def chain_constants(robot: Any) -> np.ndarray | None:
@@ -45,28 +100,30 @@ def chain_constants(robot: Any) -> np.ndarray | None:
     if model.njoints != n + 1 or model.nv != n:
         return None
     K = np.zeros(STRIDE * n + 3)
+    Q_parent = np.eye(3)
     for i in range(1, n + 1):
         if model.parents[i] != i - 1:
             return None
         joint = model.joints[i]
         name = joint.shortname()
-        if name in _AXES:
-            axis = np.array(_AXES[name])
+        if name in _TO_Z:
+            Q = _TO_Z[name]
         elif name == "JointModelRevoluteUnaligned":
-            axis = np.array(joint.extract().axis, dtype=float)
+            Q = _frame_to_z(np.asarray(joint.extract().axis, dtype=float))
         else:
             return None
         pl = model.jointPlacements[i]
         inertia = model.inertias[i]
         o = STRIDE * (i - 1)
-        K[o : o + 9] = np.asarray(pl.rotation, dtype=float).ravel()
-        K[o + 9 : o + 12] = np.asarray(pl.translation, dtype=float)
-        K[o + 12 : o + 15] = axis
-        K[o + 15] = inertia.mass
-        K[o + 16 : o + 19] = np.asarray(inertia.lever, dtype=float)
-        K[o + 19 : o + 28] = np.asarray(inertia.inertia, dtype=float).ravel()
-        K[o + 28] = model.armature[i - 1]
-        K[o + 29] = robot.fv[i - 1]
+        K[o + K_ROT : o + K_ROT + 9] = (Q_parent.T @ np.asarray(pl.rotation, dtype=float) @ Q).ravel()
+        K[o + K_POS : o + K_POS + 3] = Q_parent.T @ np.asarray(pl.translation, dtype=float)
+        K[o + K_MASS] = inertia.mass
+        K[o + K_COM : o + K_COM + 3] = Q.T @ np.asarray(inertia.lever, dtype=float)
+        Ic = Q.T @ np.asarray(inertia.inertia, dtype=float) @ Q
+        K[o + K_INERTIA : o + K_INERTIA + 6] = Ic[0, 0], Ic[0, 1], Ic[0, 2], Ic[1, 1], Ic[1, 2], Ic[2, 2]
+        K[o + K_ARMATURE] = model.armature[i - 1]
+        K[o + K_FV] = robot.fv[i - 1]
+        Q_parent = Q
     K[STRIDE * n :] = np.asarray(model.gravity.linear, dtype=float)
     return K
 
@@ -77,234 +134,233 @@ def _cross(a0, a1, a2, b0, b1, b2):  # noqa: ANN001, ANN201
 
 
 @njit
-def aba(K, n, q, qd, tau, qdd, W):  # noqa: ANN001, ANN201
-    """qdd = M(q)^-1 (tau - C(q, qd) qd - g(q)) (armature in M) into ``qdd`` (n,); ``W`` a (n, WIDTH) scratch.
-
-    Per joint, W holds E (0:9, the parent -> child rotation), r (9:12), v (12:18), c (18:24), the
-    articulated inertia's blocks A (24:33), B (33:42) and C (43:52), the bias force (52:58), U
-    (58:64), D (64) and u (65); row 0's columns 66: hold the per-call temporaries. Nothing is allocated.
-    """
-    g0, g1, g2 = K[STRIDE * n], K[STRIDE * n + 1], K[STRIDE * n + 2]
-    P = W[:, 52:58]  # articulated bias forces
-    U = W[:, 58:64]
-    D = W[:, 64]
-    uu = W[:, 65]
-    Z = W[0, 66:]
-    wp = Z[0:6]  # parent velocity
-    wp[:] = 0.0
-    Ia = Z[6:42].reshape((6, 6))
-    pa = Z[42:48]
-    R = Z[48:84].reshape((6, 6))
-    Bn = Z[84:93].reshape((3, 3))
-    ap = Z[93:99]
-    T3 = Z[99:108].reshape((3, 3))
-    for i in range(n):
-        o = STRIDE * i
-        ax0, ax1, ax2 = K[o + 12], K[o + 13], K[o + 14]
-        s = math.sin(q[i])
-        c = math.cos(q[i])
-        t = 1.0 - c
-        # Rotation about the axis (Rodrigues), then the child's axes in parent coordinates Rc = Rp RJ.
-        RJ = (
-            c + t * ax0 * ax0,
-            t * ax0 * ax1 - s * ax2,
-            t * ax0 * ax2 + s * ax1,
-            t * ax1 * ax0 + s * ax2,
-            c + t * ax1 * ax1,
-            t * ax1 * ax2 - s * ax0,
-            t * ax2 * ax0 - s * ax1,
-            t * ax2 * ax1 + s * ax0,
-            c + t * ax2 * ax2,
-        )
-        for a in range(3):
-            for b in range(3):
-                # E = Rc' (parent -> child coordinates): E[a, b] = Rc[b, a] = sum_k Rp[b, k] RJ[k, a]
-                W[i, 3 * a + b] = (
-                    K[o + 3 * b] * RJ[a] + K[o + 3 * b + 1] * RJ[3 + a] + K[o + 3 * b + 2] * RJ[6 + a]
-                )
-        r0, r1, r2 = K[o + 9], K[o + 10], K[o + 11]
-        W[i, 9], W[i, 10], W[i, 11] = r0, r1, r2
-        # v = X v_parent + S qd: w_c = E w_p, v_c = E (v_p + w_p x r)
-        wx, wy, wz = wp[0], wp[1], wp[2]
-        cx, cy, cz = _cross(wx, wy, wz, r0, r1, r2)
-        lx, ly, lz = wp[3] + cx, wp[4] + cy, wp[5] + cz
-        E = W[i, 0:9]
-        w0 = E[0] * wx + E[1] * wy + E[2] * wz
-        w1 = E[3] * wx + E[4] * wy + E[5] * wz
-        w2 = E[6] * wx + E[7] * wy + E[8] * wz
-        v0 = E[0] * lx + E[1] * ly + E[2] * lz
-        v1 = E[3] * lx + E[4] * ly + E[5] * lz
-        v2 = E[6] * lx + E[7] * ly + E[8] * lz
-        qdi = qd[i]
-        j0, j1, j2 = ax0 * qdi, ax1 * qdi, ax2 * qdi
-        w0 += j0
-        w1 += j1
-        w2 += j2
-        W[i, 12], W[i, 13], W[i, 14], W[i, 15], W[i, 16], W[i, 17] = w0, w1, w2, v0, v1, v2
-        # c = v x (S qd) = [w x j; v x j]
-        c0, c1, c2 = _cross(w0, w1, w2, j0, j1, j2)
-        c3, c4, c5 = _cross(v0, v1, v2, j0, j1, j2)
-        W[i, 18], W[i, 19], W[i, 20], W[i, 21], W[i, 22], W[i, 23] = c0, c1, c2, c3, c4, c5
-        # Rigid-body inertia about the child's origin: A = Ic - m [c]x[c]x, B = m [c]x, C = m 1.
-        m = K[o + 15]
-        p0, p1, p2 = K[o + 16], K[o + 17], K[o + 18]
-        cc = p0 * p0 + p1 * p1 + p2 * p2
-        pc = (p0, p1, p2)
-        for a in range(3):
-            for b in range(3):
-                W[i, 24 + 3 * a + b] = K[o + 19 + 3 * a + b] + m * ((cc if a == b else 0.0) - pc[a] * pc[b])
-        # B = m [c]x
-        W[i, 33], W[i, 34], W[i, 35] = 0.0, -m * p2, m * p1
-        W[i, 36], W[i, 37], W[i, 38] = m * p2, 0.0, -m * p0
-        W[i, 39], W[i, 40], W[i, 41] = -m * p1, m * p0, 0.0
-        W[i, 42] = m  # C = m 1 (its diagonal, kept in the full block below as IA evolves)
-        for a in range(9):
-            W[i, 43 + a] = 0.0
-        W[i, 43] = m
-        W[i, 47] = m
-        W[i, 51] = m
-        # pA = v x* (I v): h = [A w + B v; B' w + C v]
-        A = W[i, 24:33]
-        B = W[i, 33:42]
-        h0 = A[0] * w0 + A[1] * w1 + A[2] * w2 + B[0] * v0 + B[1] * v1 + B[2] * v2
-        h1 = A[3] * w0 + A[4] * w1 + A[5] * w2 + B[3] * v0 + B[4] * v1 + B[5] * v2
-        h2 = A[6] * w0 + A[7] * w1 + A[8] * w2 + B[6] * v0 + B[7] * v1 + B[8] * v2
-        h3 = B[0] * w0 + B[3] * w1 + B[6] * w2 + m * v0
-        h4 = B[1] * w0 + B[4] * w1 + B[7] * w2 + m * v1
-        h5 = B[2] * w0 + B[5] * w1 + B[8] * w2 + m * v2
-        # v x* h = [w x h_n + v x h_f; w x h_f]
-        a0, a1, a2 = _cross(w0, w1, w2, h0, h1, h2)
-        b0, b1, b2 = _cross(v0, v1, v2, h3, h4, h5)
-        d0, d1, d2 = _cross(w0, w1, w2, h3, h4, h5)
-        P[i, 0], P[i, 1], P[i, 2] = a0 + b0, a1 + b1, a2 + b2
-        P[i, 3], P[i, 4], P[i, 5] = d0, d1, d2
-        for k in range(6):
-            wp[k] = W[i, 12 + k]
-    # Pass 2: articulated inertias and bias forces, from the tip.
-    for i in range(n - 1, -1, -1):
-        o = STRIDE * i
-        ax0, ax1, ax2 = K[o + 12], K[o + 13], K[o + 14]
-        A = W[i, 24:33]
-        B = W[i, 33:42]
-        Cm = W[i, 43:52]
-        # U = IA S = [A ax; B' ax]
-        U0 = A[0] * ax0 + A[1] * ax1 + A[2] * ax2
-        U1 = A[3] * ax0 + A[4] * ax1 + A[5] * ax2
-        U2 = A[6] * ax0 + A[7] * ax1 + A[8] * ax2
-        U3 = B[0] * ax0 + B[3] * ax1 + B[6] * ax2
-        U4 = B[1] * ax0 + B[4] * ax1 + B[7] * ax2
-        U5 = B[2] * ax0 + B[5] * ax1 + B[8] * ax2
-        Di = ax0 * U0 + ax1 * U1 + ax2 * U2 + K[o + 28]
-        ui = tau[i] - (ax0 * P[i, 0] + ax1 * P[i, 1] + ax2 * P[i, 2])
-        U[i, 0], U[i, 1], U[i, 2], U[i, 3], U[i, 4], U[i, 5] = U0, U1, U2, U3, U4, U5
-        D[i] = Di
-        uu[i] = ui
-        if i == 0:
-            break
-        # Ia = IA - U U' / D ; pa = pA + Ia c + U u / D
-        Uv = (U0, U1, U2, U3, U4, U5)
-        for a in range(3):
-            for b in range(3):
-                Ia[a, b] = A[3 * a + b]
-                Ia[a, 3 + b] = B[3 * a + b]
-                Ia[3 + a, b] = B[3 * b + a]
-                Ia[3 + a, 3 + b] = Cm[3 * a + b]
-        inv = 1.0 / Di
-        for a in range(6):
-            for b in range(6):
-                Ia[a, b] -= Uv[a] * Uv[b] * inv
-        cv = W[i, 18:24]
-        for a in range(6):
-            s_ = P[i, a] + Uv[a] * ui * inv
-            for b in range(6):
-                s_ += Ia[a, b] * cv[b]
-            pa[a] = s_
-        # To the parent: I_p += X' Ia X, p_p += X' pa, with X from the rotation E and the shift r.
-        E = W[i, 0:9]
-        r0, r1, r2 = W[i, 9], W[i, 10], W[i, 11]
-        # Rotate the blocks into parent axes: A' = E' A E etc. (E' maps child -> parent coordinates).
-        for blk_r in range(2):
-            for blk_c in range(2):
-                # T = Y E, then R = E' T: 54 products instead of 162.
-                for k in range(3):
-                    for b in range(3):
-                        T3[k, b] = (
-                            Ia[3 * blk_r + k, 3 * blk_c] * E[b]
-                            + Ia[3 * blk_r + k, 3 * blk_c + 1] * E[3 + b]
-                            + Ia[3 * blk_r + k, 3 * blk_c + 2] * E[6 + b]
-                        )
-                for a in range(3):
-                    for b in range(3):
-                        R[3 * blk_r + a, 3 * blk_c + b] = (
-                            E[a] * T3[0, b] + E[3 + a] * T3[1, b] + E[6 + a] * T3[2, b]
-                        )
-        # Shift by r: A'' = A' + [r]x B'^T - (B' + [r]x C')[r]x ; B'' = B' + [r]x C' ; C'' = C'.
-        rx = ((0.0, -r2, r1), (r2, 0.0, -r0), (-r1, r0, 0.0))
-        for a in range(3):
-            for b in range(3):
-                s_ = R[a, 3 + b]
-                for k in range(3):
-                    s_ += rx[a][k] * R[3 + k, 3 + b]
-                Bn[a, b] = s_
-        pidx = i - 1
-        Ap = W[pidx, 24:33]
-        Bp = W[pidx, 33:42]
-        Cp = W[pidx, 43:52]
-        for a in range(3):
-            for b in range(3):
-                s_ = R[a, b]
-                for k in range(3):
-                    s_ += rx[a][k] * R[b, 3 + k]  # [r]x B'^T
-                    s_ -= Bn[a, k] * rx[k][b]
-                Ap[3 * a + b] += s_
-                Bp[3 * a + b] += Bn[a, b]
-                Cp[3 * a + b] += R[3 + a, 3 + b]
-        # Forces to the parent: f_p = E' f_f ; n_p = E' n + r x f_p.
-        fx = E[0] * pa[3] + E[3] * pa[4] + E[6] * pa[5]
-        fy = E[1] * pa[3] + E[4] * pa[4] + E[7] * pa[5]
-        fz = E[2] * pa[3] + E[5] * pa[4] + E[8] * pa[5]
-        nx_ = E[0] * pa[0] + E[3] * pa[1] + E[6] * pa[2]
-        ny_ = E[1] * pa[0] + E[4] * pa[1] + E[7] * pa[2]
-        nz_ = E[2] * pa[0] + E[5] * pa[1] + E[8] * pa[2]
-        t0, t1, t2 = _cross(r0, r1, r2, fx, fy, fz)
-        P[pidx, 0] += nx_ + t0
-        P[pidx, 1] += ny_ + t1
-        P[pidx, 2] += nz_ + t2
-        P[pidx, 3] += fx
-        P[pidx, 4] += fy
-        P[pidx, 5] += fz
-    # Pass 3: accelerations from the base, a_0 = -gravity.
-    ap[0], ap[1], ap[2] = 0.0, 0.0, 0.0
-    ap[3], ap[4], ap[5] = -g0, -g1, -g2
-    for i in range(n):
-        o = STRIDE * i
-        E = W[i, 0:9]
-        r0, r1, r2 = W[i, 9], W[i, 10], W[i, 11]
-        wx, wy, wz = ap[0], ap[1], ap[2]
-        cx, cy, cz = _cross(wx, wy, wz, r0, r1, r2)
-        lx, ly, lz = ap[3] + cx, ap[4] + cy, ap[5] + cz
-        a0 = E[0] * wx + E[1] * wy + E[2] * wz + W[i, 18]
-        a1 = E[3] * wx + E[4] * wy + E[5] * wz + W[i, 19]
-        a2 = E[6] * wx + E[7] * wy + E[8] * wz + W[i, 20]
-        a3 = E[0] * lx + E[1] * ly + E[2] * lz + W[i, 21]
-        a4 = E[3] * lx + E[4] * ly + E[5] * lz + W[i, 22]
-        a5 = E[6] * lx + E[7] * ly + E[8] * lz + W[i, 23]
-        qddi = (
-            uu[i] - (U[i, 0] * a0 + U[i, 1] * a1 + U[i, 2] * a2 + U[i, 3] * a3 + U[i, 4] * a4 + U[i, 5] * a5)
-        ) / D[i]
-        qdd[i] = qddi
-        ap[0] = a0 + K[o + 12] * qddi
-        ap[1] = a1 + K[o + 13] * qddi
-        ap[2] = a2 + K[o + 14] * qddi
-        ap[3], ap[4], ap[5] = a3, a4, a5
+def _dot6(a0, a1, a2, a3, a4, a5, b0, b1, b2, b3, b4, b5):  # noqa: ANN001, ANN201
+    """a . b for 6-vectors, summed as a tree (three additions deep, not five: shorter dependency chains)."""
+    return ((a0 * b0 + a1 * b1) + (a2 * b2 + a3 * b3)) + (a4 * b4 + a5 * b5)
 
 
 @njit
-def _euler(K, n, T, q, qd, u, v, W, a, qn, qdn):  # noqa: ANN001, ANN201
+def kinematics(K, n, q, qd, W):  # noqa: ANN001, ANN201
+    """The forward pass both algorithms share: columns 0:W_KIN of each row of ``W`` (the ``W_*`` offsets).
+
+    Per joint, from the base (RBDA Table 7.1's first loop, in world coordinates):
+    ``G = R_{i-1} Rp_i``, ``R_i = G Rz(q_i)``, ``p_i = p_{i-1} + R_{i-1} r_i``,
+    ``S_i = [z; p_i x z]`` with ``z = G e_z``, ``dS_i/dt = v_{i-1} x S_i``,
+    ``v_i = v_{i-1} + S_i qd_i``; the link's inertia in world coordinates, about the origin,
+    ``I_O = R Ic R' + m (|c_w|^2 1 - c_w c_w')`` with ``c_w = p_i + R_i c``, ``h = m c_w``
+    (so that ``I v = [I_O w + h x nu; m nu - h x w]`` for ``v = [w; nu]``); the momentum
+    ``I_i v_i`` and the bias force ``v_i x* I_i v_i``.
+    """
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+    px, py, pz = 0.0, 0.0, 0.0
+    w0, w1, w2, n0, n1, n2 = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0  # parent velocity [w; nu]
+    for i in range(n):
+        o = STRIDE * i
+        # Origin, then G = R_{i-1} Rp_i (rows), then R_i = G Rz(q_i).
+        t0, t1, t2 = K[o + K_POS], K[o + K_POS + 1], K[o + K_POS + 2]
+        px += r00 * t0 + r01 * t1 + r02 * t2
+        py += r10 * t0 + r11 * t1 + r12 * t2
+        pz += r20 * t0 + r21 * t1 + r22 * t2
+        k0, k1, k2 = K[o], K[o + 1], K[o + 2]
+        k3, k4, k5 = K[o + 3], K[o + 4], K[o + 5]
+        k6, k7, k8 = K[o + 6], K[o + 7], K[o + 8]
+        g00 = r00 * k0 + r01 * k3 + r02 * k6
+        g01 = r00 * k1 + r01 * k4 + r02 * k7
+        g02 = r00 * k2 + r01 * k5 + r02 * k8
+        g10 = r10 * k0 + r11 * k3 + r12 * k6
+        g11 = r10 * k1 + r11 * k4 + r12 * k7
+        g12 = r10 * k2 + r11 * k5 + r12 * k8
+        g20 = r20 * k0 + r21 * k3 + r22 * k6
+        g21 = r20 * k1 + r21 * k4 + r22 * k7
+        g22 = r20 * k2 + r21 * k5 + r22 * k8
+        s = math.sin(q[i])
+        c = math.cos(q[i])
+        r00, r01, r02 = c * g00 + s * g01, c * g01 - s * g00, g02
+        r10, r11, r12 = c * g10 + s * g11, c * g11 - s * g10, g12
+        r20, r21, r22 = c * g20 + s * g21, c * g21 - s * g20, g22
+        j = W_ROT
+        W[i, j], W[i, j + 1], W[i, j + 2] = r00, r01, r02
+        W[i, j + 3], W[i, j + 4], W[i, j + 5] = r10, r11, r12
+        W[i, j + 6], W[i, j + 7], W[i, j + 8] = r20, r21, r22
+        W[i, W_POS], W[i, W_POS + 1], W[i, W_POS + 2] = px, py, pz
+        # S = [z; p x z]; dS/dt = v_{i-1} x S = [w x z; w x m + nu x z].
+        z0, z1, z2 = g02, g12, g22
+        m0, m1, m2 = _cross(px, py, pz, z0, z1, z2)
+        W[i, W_AXIS], W[i, W_AXIS + 1], W[i, W_AXIS + 2] = z0, z1, z2
+        W[i, W_AXIS + 3], W[i, W_AXIS + 4], W[i, W_AXIS + 5] = m0, m1, m2
+        a0, a1, a2 = _cross(w0, w1, w2, z0, z1, z2)
+        b0, b1, b2 = _cross(w0, w1, w2, m0, m1, m2)
+        e0, e1, e2 = _cross(n0, n1, n2, z0, z1, z2)
+        W[i, W_DAXIS], W[i, W_DAXIS + 1], W[i, W_DAXIS + 2] = a0, a1, a2
+        W[i, W_DAXIS + 3], W[i, W_DAXIS + 4], W[i, W_DAXIS + 5] = b0 + e0, b1 + e1, b2 + e2
+        qdi = qd[i]
+        w0, w1, w2 = w0 + z0 * qdi, w1 + z1 * qdi, w2 + z2 * qdi
+        n0, n1, n2 = n0 + m0 * qdi, n1 + m1 * qdi, n2 + m2 * qdi
+        W[i, W_VEL], W[i, W_VEL + 1], W[i, W_VEL + 2] = w0, w1, w2
+        W[i, W_VEL + 3], W[i, W_VEL + 4], W[i, W_VEL + 5] = n0, n1, n2
+        # World inertia: c_w = p + R c; T = R Ic; R Ic R' = T R'.
+        mass = K[o + K_MASS]
+        l0, l1, l2 = K[o + K_COM], K[o + K_COM + 1], K[o + K_COM + 2]
+        cx = px + r00 * l0 + r01 * l1 + r02 * l2
+        cy = py + r10 * l0 + r11 * l1 + r12 * l2
+        cz = pz + r20 * l0 + r21 * l1 + r22 * l2
+        j = o + K_INERTIA
+        ixx, ixy, ixz, iyy, iyz, izz = K[j], K[j + 1], K[j + 2], K[j + 3], K[j + 4], K[j + 5]
+        t00 = r00 * ixx + r01 * ixy + r02 * ixz
+        t01 = r00 * ixy + r01 * iyy + r02 * iyz
+        t02 = r00 * ixz + r01 * iyz + r02 * izz
+        t10 = r10 * ixx + r11 * ixy + r12 * ixz
+        t11 = r10 * ixy + r11 * iyy + r12 * iyz
+        t12 = r10 * ixz + r11 * iyz + r12 * izz
+        t20 = r20 * ixx + r21 * ixy + r22 * ixz
+        t21 = r20 * ixy + r21 * iyy + r22 * iyz
+        t22 = r20 * ixz + r21 * iyz + r22 * izz
+        cc = cx * cx + cy * cy + cz * cz
+        hx, hy, hz = mass * cx, mass * cy, mass * cz
+        Ixx = t00 * r00 + t01 * r01 + t02 * r02 + mass * cc - hx * cx
+        Ixy = t00 * r10 + t01 * r11 + t02 * r12 - hx * cy
+        Ixz = t00 * r20 + t01 * r21 + t02 * r22 - hx * cz
+        Iyy = t10 * r10 + t11 * r11 + t12 * r12 + mass * cc - hy * cy
+        Iyz = t10 * r20 + t11 * r21 + t12 * r22 - hy * cz
+        Izz = t20 * r20 + t21 * r21 + t22 * r22 + mass * cc - hz * cz
+        W[i, W_INERTIA], W[i, W_INERTIA + 1], W[i, W_INERTIA + 2], W[i, W_INERTIA + 3] = mass, hx, hy, hz
+        W[i, W_INERTIA + 4], W[i, W_INERTIA + 5], W[i, W_INERTIA + 6] = Ixx, Ixy, Ixz
+        W[i, W_INERTIA + 7], W[i, W_INERTIA + 8], W[i, W_INERTIA + 9] = Iyy, Iyz, Izz
+        # Momentum [I_O w + h x nu; m nu - h x w] and bias force [w x hn + nu x hf; w x hf].
+        d0, d1, d2 = _cross(hx, hy, hz, n0, n1, n2)
+        hn0 = Ixx * w0 + Ixy * w1 + Ixz * w2 + d0
+        hn1 = Ixy * w0 + Iyy * w1 + Iyz * w2 + d1
+        hn2 = Ixz * w0 + Iyz * w1 + Izz * w2 + d2
+        d0, d1, d2 = _cross(hx, hy, hz, w0, w1, w2)
+        hf0, hf1, hf2 = mass * n0 - d0, mass * n1 - d1, mass * n2 - d2
+        W[i, W_MOMENTUM], W[i, W_MOMENTUM + 1], W[i, W_MOMENTUM + 2] = hn0, hn1, hn2
+        W[i, W_MOMENTUM + 3], W[i, W_MOMENTUM + 4], W[i, W_MOMENTUM + 5] = hf0, hf1, hf2
+        a0, a1, a2 = _cross(w0, w1, w2, hn0, hn1, hn2)
+        b0, b1, b2 = _cross(n0, n1, n2, hf0, hf1, hf2)
+        e0, e1, e2 = _cross(w0, w1, w2, hf0, hf1, hf2)
+        W[i, W_BIAS], W[i, W_BIAS + 1], W[i, W_BIAS + 2] = a0 + b0, a1 + b1, a2 + b2
+        W[i, W_BIAS + 3], W[i, W_BIAS + 4], W[i, W_BIAS + 5] = e0, e1, e2
+
+
+@njit
+def aba(K, n, q, qd, tau, qdd, W):  # noqa: ANN001, ANN201
+    """qdd = M(q)^-1 (tau - C(q, qd) qd - g(q)) (armature in M) into ``qdd`` (n,); ``W`` a (n, WIDTH) scratch.
+
+    After :func:`kinematics`, from the tip (RBDA Table 7.1's second loop, in world coordinates,
+    where a child's contribution is added to its parent's untransformed):
+    ``I^A_i = I_i + (I^A_{i+1} - U U' / D)``, ``p^A_i = v_i x* I_i v_i + p^a_{i+1}``, with for
+    each joint ``U = I^A S``, ``D = S' U + armature``, ``u = tau_i - S' p^A`` and
+    ``p^a = p^A + (I^A - U U' / D) c + U u / D``, ``c = (dS/dt) qd_i``. In a chain the running
+    I^A (symmetric: blocks A and C symmetric, B) and p^A are local variables. Then from the base,
+    with the base acceleration -g: ``qdd_i = (u - U' (a_{i-1} + c)) / D`` and
+    ``a_i = a_{i-1} + c + S qdd_i``, where ``u - U' c`` and 1 / D come from the backward pass
+    (off the base-to-tip dependency chain). Nothing is allocated.
+    """
+    kinematics(K, n, q, qd, W)
+    # What the child passes on: I^A - U U' / D as A (sym), B, C (sym) blocks, and p^a.
+    A00 = A01 = A02 = A11 = A12 = A22 = 0.0
+    B00 = B01 = B02 = B10 = B11 = B12 = B20 = B21 = B22 = 0.0
+    C00 = C01 = C02 = C11 = C12 = C22 = 0.0
+    p0 = p1 = p2 = p3 = p4 = p5 = 0.0
+    for i in range(n - 1, -1, -1):
+        # I^A_i = [[I_O, [h]x], [-[h]x, m 1]] + the child's part.
+        j = W_INERTIA
+        mass, hx, hy, hz = W[i, j], W[i, j + 1], W[i, j + 2], W[i, j + 3]
+        A00 += W[i, j + 4]
+        A01 += W[i, j + 5]
+        A02 += W[i, j + 6]
+        A11 += W[i, j + 7]
+        A12 += W[i, j + 8]
+        A22 += W[i, j + 9]
+        B01 -= hz
+        B02 += hy
+        B10 += hz
+        B12 -= hx
+        B20 -= hy
+        B21 += hx
+        C00 += mass
+        C11 += mass
+        C22 += mass
+        p0 += W[i, W_BIAS]
+        p1 += W[i, W_BIAS + 1]
+        p2 += W[i, W_BIAS + 2]
+        p3 += W[i, W_BIAS + 3]
+        p4 += W[i, W_BIAS + 4]
+        p5 += W[i, W_BIAS + 5]
+        # U = I^A S, D, u.
+        z0, z1, z2 = W[i, W_AXIS], W[i, W_AXIS + 1], W[i, W_AXIS + 2]
+        m0, m1, m2 = W[i, W_AXIS + 3], W[i, W_AXIS + 4], W[i, W_AXIS + 5]
+        U0 = _dot6(A00, A01, A02, B00, B01, B02, z0, z1, z2, m0, m1, m2)
+        U1 = _dot6(A01, A11, A12, B10, B11, B12, z0, z1, z2, m0, m1, m2)
+        U2 = _dot6(A02, A12, A22, B20, B21, B22, z0, z1, z2, m0, m1, m2)
+        U3 = _dot6(B00, B10, B20, C00, C01, C02, z0, z1, z2, m0, m1, m2)
+        U4 = _dot6(B01, B11, B21, C01, C11, C12, z0, z1, z2, m0, m1, m2)
+        U5 = _dot6(B02, B12, B22, C02, C12, C22, z0, z1, z2, m0, m1, m2)
+        D = _dot6(z0, z1, z2, m0, m1, m2, U0, U1, U2, U3, U4, U5) + K[STRIDE * i + K_ARMATURE]
+        ui = tau[i] - _dot6(z0, z1, z2, m0, m1, m2, p0, p1, p2, p3, p4, p5)
+        W[i, W_U], W[i, W_U + 1], W[i, W_U + 2] = U0, U1, U2
+        W[i, W_U + 3], W[i, W_U + 4], W[i, W_U + 5] = U3, U4, U5
+        inv = 1.0 / D
+        qdi = qd[i]
+        c0, c1, c2 = W[i, W_DAXIS] * qdi, W[i, W_DAXIS + 1] * qdi, W[i, W_DAXIS + 2] * qdi
+        c3, c4, c5 = W[i, W_DAXIS + 3] * qdi, W[i, W_DAXIS + 4] * qdi, W[i, W_DAXIS + 5] * qdi
+        W[i, W_D] = inv
+        W[i, W_TAU] = ui - _dot6(U0, U1, U2, U3, U4, U5, c0, c1, c2, c3, c4, c5)
+        if i == 0:
+            break
+        # I^a = I^A - U U' / D, with V = U / D.
+        V0, V1, V2, V3, V4, V5 = U0 * inv, U1 * inv, U2 * inv, U3 * inv, U4 * inv, U5 * inv
+        A00 -= U0 * V0
+        A01 -= U0 * V1
+        A02 -= U0 * V2
+        A11 -= U1 * V1
+        A12 -= U1 * V2
+        A22 -= U2 * V2
+        B00 -= U0 * V3
+        B01 -= U0 * V4
+        B02 -= U0 * V5
+        B10 -= U1 * V3
+        B11 -= U1 * V4
+        B12 -= U1 * V5
+        B20 -= U2 * V3
+        B21 -= U2 * V4
+        B22 -= U2 * V5
+        C00 -= U3 * V3
+        C01 -= U3 * V4
+        C02 -= U3 * V5
+        C11 -= U4 * V4
+        C12 -= U4 * V5
+        C22 -= U5 * V5
+        # p^a = p^A + I^a c + V u.
+        p0 += _dot6(A00, A01, A02, B00, B01, B02, c0, c1, c2, c3, c4, c5) + V0 * ui
+        p1 += _dot6(A01, A11, A12, B10, B11, B12, c0, c1, c2, c3, c4, c5) + V1 * ui
+        p2 += _dot6(A02, A12, A22, B20, B21, B22, c0, c1, c2, c3, c4, c5) + V2 * ui
+        p3 += _dot6(B00, B10, B20, C00, C01, C02, c0, c1, c2, c3, c4, c5) + V3 * ui
+        p4 += _dot6(B01, B11, B21, C01, C11, C12, c0, c1, c2, c3, c4, c5) + V4 * ui
+        p5 += _dot6(B02, B12, B22, C02, C12, C22, c0, c1, c2, c3, c4, c5) + V5 * ui
+    # From the base: a_0 = -gravity.
+    g = STRIDE * n
+    a0, a1, a2, a3, a4, a5 = 0.0, 0.0, 0.0, -K[g], -K[g + 1], -K[g + 2]
+    for i in range(n):
+        U0, U1, U2 = W[i, W_U], W[i, W_U + 1], W[i, W_U + 2]
+        U3, U4, U5 = W[i, W_U + 3], W[i, W_U + 4], W[i, W_U + 5]
+        Ua = _dot6(U0, U1, U2, U3, U4, U5, a0, a1, a2, a3, a4, a5)
+        qddi = (W[i, W_TAU] - Ua) * W[i, W_D]
+        qdd[i] = qddi
+        qdi = qd[i]
+        a0 += W[i, W_DAXIS] * qdi + W[i, W_AXIS] * qddi
+        a1 += W[i, W_DAXIS + 1] * qdi + W[i, W_AXIS + 1] * qddi
+        a2 += W[i, W_DAXIS + 2] * qdi + W[i, W_AXIS + 2] * qddi
+        a3 += W[i, W_DAXIS + 3] * qdi + W[i, W_AXIS + 3] * qddi
+        a4 += W[i, W_DAXIS + 4] * qdi + W[i, W_AXIS + 4] * qddi
+        a5 += W[i, W_DAXIS + 5] * qdi + W[i, W_AXIS + 5] * qddi
+
+
+@njit
+def _euler(K, n, T, q, qd, u, v, W, tau, a, qn, qdn):  # noqa: ANN001, ANN201
     """One step of (3) with viscous friction (tau = u - fv qd), ``v`` added: into qn, qdn."""
-    tau = W[n - 1, 66 : 66 + n] if n > 1 else W[0, 180 : 180 + n]
     for j in range(n):
-        tau[j] = u[j] - K[STRIDE * j + 29] * qd[j]
+        tau[j] = u[j] - K[STRIDE * j + K_FV] * qd[j]
     aba(K, n, q, qd, tau, a, W)
     for j in range(n):
         qn[j] = q[j] + T * qd[j] + v[j]
@@ -315,25 +371,24 @@ def _euler(K, n, T, q, qd, u, v, W, a, qn, qdn):  # noqa: ANN001, ANN201
 def step(K, n, T, x, u, v, out):  # noqa: ANN001, ANN201
     """(3): ``out`` (2n,) = f(x, u) + v."""
     W = np.empty((n, WIDTH))
-    a = np.empty(n)
-    qn = np.empty(n)
-    qdn = np.empty(n)
-    _euler(K, n, T, x[:n], x[n:], u, v, W, a, qn, qdn)
-    out[:n] = qn
-    out[n:] = qdn
+    buf = np.empty((4, n))
+    _euler(K, n, T, x[:n], x[n:], u, v, W, buf[0], buf[1], buf[2], buf[3])
+    out[:n] = buf[2]
+    out[n:] = buf[3]
 
 
 @njit
 def free_trajectory(K, n, T, x, u, v, N, out):  # noqa: ANN001, ANN201
     """(13)-(14) for the input ``u`` held and the disturbance ``v``: outputs into ``out`` (N, n)."""
     W = np.empty((n, WIDTH))
+    tau = np.empty(n)
     a = np.empty(n)
     q = x[:n].copy()
     qd = x[n:].copy()
     qn = np.empty(n)
     qdn = np.empty(n)
     for i in range(N):
-        _euler(K, n, T, q, qd, u, v, W, a, qn, qdn)
+        _euler(K, n, T, q, qd, u, v, W, tau, a, qn, qdn)
         for j in range(n):
             q[j] = qn[j]
             qd[j] = qdn[j]
@@ -344,13 +399,14 @@ def free_trajectory(K, n, T, x, u, v, N, out):  # noqa: ANN001, ANN201
 def rollout(K, n, T, x, U, v, out):  # noqa: ANN001, ANN201
     """States for inputs ``U`` (len, n) per (11) into ``out`` (len, 2n)."""
     W = np.empty((n, WIDTH))
+    tau = np.empty(n)
     a = np.empty(n)
     q = x[:n].copy()
     qd = x[n:].copy()
     qn = np.empty(n)
     qdn = np.empty(n)
     for i in range(U.shape[0]):
-        _euler(K, n, T, q, qd, U[i], v, W, a, qn, qdn)
+        _euler(K, n, T, q, qd, U[i], v, W, tau, a, qn, qdn)
         for j in range(n):
             q[j] = qn[j]
             qd[j] = qdn[j]
@@ -371,10 +427,8 @@ def _f64(a: Any) -> np.ndarray:
 
 
 class CompiledChainModel(EulerModel):
-    """The Euler model (3) of a serial revolute chain with the compiled ABA for steps, free trajectory and
-    rollouts.
-
-    Jacobians and sensitivities are the generic ones (Pinocchio's analytic ABA derivatives).
+    """The Euler model (3) of a serial revolute chain on compiled kernels: steps, free trajectory and
+    rollouts by :func:`aba`, Jacobians and sensitivities by :mod:`models.fast.chain_derivatives`.
 
     Parameters
     ----------
@@ -386,9 +440,13 @@ class CompiledChainModel(EulerModel):
     compiled = True
 
     def __init__(self, robot: Any, Tc: float, K: np.ndarray) -> None:
+        from models.fast import chain_derivatives  # it imports this module's kernels
+
         super().__init__(robot, Tc)
         self.K = K
         self._zero = np.zeros(self.nx)
+        self._jacobians = chain_derivatives.jacobians
+        self._rollout_sens = chain_derivatives.rollout_sens
 
     def f(self, x: Sequence[float], u: Sequence[float]) -> np.ndarray:
         """``x(k+1) = f(x(k), u(k))`` of (3), (2n,)."""
@@ -422,17 +480,38 @@ class CompiledChainModel(EulerModel):
         tail = self.free_trajectory(x_var, U[-1], v, N - n_var) if n_var < N else np.empty((0, self.n))
         return np.concatenate([head[:, : self.n].ravel(), tail.ravel()])
 
+    def jacobians(self, x: Sequence[float], u: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """``A = df/dx`` (2n, 2n) and ``B = df/du`` (2n, n) of (3), see (19)-(20): analytic derivatives."""
+        A = np.empty((self.nx, self.nx))
+        B = np.empty((self.nx, self.n))
+        self._jacobians(self.K, self.n, self.Tc, _f64(x), _f64(u), A, B)
+        return A, B
+
+    def rollout_sens(
+        self, x: Sequence[float], us: np.ndarray, v: Sequence[float], d: int, Nu: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Outputs ``Y`` (N n,) and ``J = dY/dz`` (N n, n Nu) of :meth:`models.robot.EulerModel.rollout_sens`,
+        in one compiled call."""
+        U = np.ascontiguousarray(us, dtype=float).reshape(-1, self.n)
+        N = len(U)
+        Y = np.empty(N * self.n)
+        J = np.empty((N * self.n, self.n * int(Nu)))
+        self._rollout_sens(self.K, self.n, self.Tc, _f64(x), U, _f64(v), int(d), int(Nu), Y, J)
+        return Y, J
+
 
 def warm_up() -> None:
     """Compile (or load) this module's kernels for float64 arrays (a one-joint chain)."""
     K = np.zeros(STRIDE + 3)
-    K[0], K[4], K[8] = 1.0, 1.0, 1.0
-    K[14] = 1.0
-    K[15] = 1.0
-    K[19], K[23], K[27] = 1.0, 1.0, 1.0
+    K[K_ROT], K[K_ROT + 4], K[K_ROT + 8] = 1.0, 1.0, 1.0
+    K[K_MASS] = 1.0
+    K[K_INERTIA], K[K_INERTIA + 3], K[K_INERTIA + 5] = 1.0, 1.0, 1.0
     K[STRIDE + 2] = -9.81
     x, u, v = np.zeros(2), np.zeros(1), np.zeros(2)
     step(K, 1, 0.001, x, u, v, np.empty(2))
     free_trajectory(K, 1, 0.001, x, u, v, 2, np.empty((2, 1)))
     rollout(K, 1, 0.001, x, np.zeros((2, 1)), v, np.empty((2, 2)))
     accelerations(K, 1, x[:1], x[1:], u, np.empty(1))
+    from models.fast import chain_derivatives
+
+    chain_derivatives.warm_up()

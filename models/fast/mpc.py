@@ -11,10 +11,13 @@ Two levels, each equal to the readable reference of :mod:`controllers.mpc`:
   timed inside (CLOCK_MONOTONIC). A failed optimiser returns a failure code before touching the
   history, and :mod:`controllers.mpc.compiled` runs the rest of the fallback chain in Python.
 
-The fused kernel's data travel in two packed arrays, a float64 workspace ``F`` and an int64
-array ``I`` (sizes, flags, state, outputs, and the offsets of every field of ``F``), built by
-:class:`FusedLayout`: four arrays per call instead of thirty keeps the call overhead near
-0.3 us. Field names follow :mod:`controllers.mpc.problem` and :mod:`controllers.mpc.prediction`.
+The fused kernel's data travel in two packed arrays, a float64 workspace ``F`` (the model's
+parameters and period too) and an int64 array ``I`` (sizes, flags, state, outputs, and the offsets
+of every field of ``F``), built by :class:`FusedLayout`: a call of :func:`eddm_step` takes them,
+the state, the reference window and the array it fills with the torque and the prediction (each
+array argument costs numba about 0.05 us to unbox, more on a busy core), and returns the rest of
+the step's record by value. Field names follow :mod:`controllers.mpc.problem` and
+:mod:`controllers.mpc.prediction`.
 """
 
 from __future__ import annotations
@@ -64,6 +67,7 @@ I_CLOCK = 32  # two int64 of clock scratch
 I_ACT = 40  # active-constraint codes, up to 5 n of them
 FIELDS = (
     # constants
+    "P",
     "psi",
     "lam",
     "umax",
@@ -127,10 +131,15 @@ FIELDS = (
     "S",
     "us",
 )
-SCAL_SMOOTH, SCAL_RHO, SCAL_TOL, SCAL_COST = range(4)
+SCAL_SMOOTH, SCAL_RHO, SCAL_TOL, SCAL_COST, SCAL_T = range(5)
+"""Slots of the field ``scal``: v(k)'s smoothing, the slack penalty, the SQP tolerance, the last cost, the
+period Tc [s] of the Euler model."""
 I_OFF = 40 + 5 * 64
 """Offsets of FIELDS in F start here (I[I_OFF + i] .. I[I_OFF + i + 1])."""
+P_SIZE = 10
+"""Length of the EDDM's parameter vector P (models.fast.eddm.params_array), the field ``P``."""
 (
+    F_P,
     F_PSI,
     F_LAM,
     F_UMAX,
@@ -202,8 +211,12 @@ def _step_response(A, B, nxa, n, N, Pc, Pn, flat):  # noqa: ANN001, ANN201
 
     When the first n rows of A are the Euler model's ``[I, T I, 0]`` (exactly), their products
     are formed from those two entries only: the same sums, term for term, as the dense loop
-    (the skipped terms are exact zeros), in half the work.
+    (the skipped terms are exact zeros), in half the work. ``B``, ``Pc`` and ``Pn`` may have
+    ``w >= n`` columns, the ones past n zero (``condense`` pads 7 joints to 8 so that the inner
+    loops run on whole SIMD vectors); each column is computed on its own, so the padding does not
+    change the others.
     """
+    w = Pc.shape[1]
     euler = nxa >= 2 * n
     for r in range(n):
         for k in range(nxa):
@@ -211,7 +224,7 @@ def _step_response(A, B, nxa, n, N, Pc, Pn, flat):  # noqa: ANN001, ANN201
             if A[r, k] != want:
                 euler = False
     for r in range(nxa):
-        for c in range(n):
+        for c in range(w):
             Pc[r, c] = B[r, c]
     for i in range(N):
         if i > 0:
@@ -219,18 +232,18 @@ def _step_response(A, B, nxa, n, N, Pc, Pn, flat):  # noqa: ANN001, ANN201
             if euler:
                 for r in range(n):
                     t = A[r, n + r]
-                    for c in range(n):
+                    for c in range(w):
                         Pn[r, c] = B[r, c] + Pc[r, c] + t * Pc[n + r, c]
                 r0 = n
             for r in range(r0, nxa):  # each entry summed over k in order; the c loop vectorises
-                for c in range(n):
+                for c in range(w):
                     Pn[r, c] = B[r, c]
                 for k in range(nxa):
                     ark = A[r, k]
-                    for c in range(n):
+                    for c in range(w):
                         Pn[r, c] += ark * Pc[k, c]
             for r in range(nxa):
-                for c in range(n):
+                for c in range(w):
                     Pc[r, c] = Pn[r, c]
         for r in range(n):
             for c in range(n):
@@ -281,21 +294,23 @@ def _condense(flat, n, N, Nu, psi, lam, k1, M, G, MtPsi, K1, Lc):  # noqa: ANN00
         for r in range(nN):
             MtPsi[c, r] = M[r, c] * psi[r]
     # G is symmetric: its lower triangle, each entry summed over the rows r in order (from column a's
-    # first block on: the rows above are exact zeros) along contiguous rows of M' and (M Psi)', mirrored.
-    Mt = np.empty((nv, nN))
-    for r in range(nN):
-        for c in range(nv):
-            Mt[c, r] = M[r, c]
+    # first block on: the rows above are exact zeros), mirrored. The rows are the outer loop, so the
+    # inner loop updates independent entries G[a, 0..a] instead of one running sum per entry (that
+    # is latency-bound: half the speed for a 7-joint arm); the terms and their order are the same.
     for a in range(nv):
-        r0 = n * (a // n)
-        ma = Mt[a]
         for b in range(a + 1):
-            wb = MtPsi[b]
-            s = 0.0
-            for r in range(r0, nN):
-                s += ma[r] * wb[r]
-            G[a, b] = s
-            G[b, a] = s
+            G[a, b] = 0.0
+    for r in range(nN):
+        pr = psi[r]
+        Mr = M[r]
+        for a in range(min(nv, n * (r // n + 1))):
+            ma = Mr[a]
+            Ga = G[a]
+            for b in range(a + 1):
+                Ga[b] += ma * (Mr[b] * pr)
+    for a in range(nv):
+        for b in range(a):
+            G[b, a] = G[a, b]
         G[a, a] += lam[a]
     if k1:
         if not cholesky(G, nv, Lc):
@@ -319,16 +334,20 @@ def condense(A, B, d, N, Nu, psi, lam, k1, M, G, MtPsi, K1):  # noqa: ANN001, AN
     """Prediction.linearise from A (nx, nx), B (nx, n) of any arm: M, G, MtPsi and (k1) K1 in place."""
     nx, n = B.shape
     nxa = nx + n * d
-    Pc = np.empty((nxa, n))
-    Pn = np.empty((nxa, n))
+    w = n if n <= 4 else 4 * ((n + 3) // 4)  # columns padded to whole 4-wide vectors
+    Pc = np.empty((nxa, w))
+    Pn = np.empty((nxa, w))
+    Bw = np.zeros((nxa, w))
     flat = np.empty((n * N, n))
     if d == 0:
-        _step_response(A, B, nxa, n, N, Pc, Pn, flat)
+        Bw[:, :n] = B
+        _step_response(A, Bw, nxa, n, N, Pc, Pn, flat)
     else:
         Aa = np.empty((nxa, nxa))
         Ba = np.empty((nxa, n))
         _augment(A, B, nx, n, d, Aa, Ba)
-        _step_response(Aa, Ba, nxa, n, N, Pc, Pn, flat)
+        Bw[:, :n] = Ba
+        _step_response(Aa, Bw, nxa, n, N, Pc, Pn, flat)
     Lc = np.zeros((n * Nu, n * Nu))
     _condense(flat, n, N, Nu, psi, lam, k1, M, G, MtPsi, K1, Lc)
 
@@ -1036,12 +1055,13 @@ def commit(F, I):  # noqa: ANN001, ANN201
     I[I_K] += 1
 
 
-@njit
+@njit(nogil=False)
 def npln_finish(F, I, x, out):  # noqa: ANN001, ANN201
     """MODE_NPLN_EXT after the backend: its answer ``x`` checked (Layout.check_answer), the result, the
     epilogue.
 
-    Returns 0 or a failure code (the history untouched); I[I_T_OPT] grows by this call's time.
+    Returns :func:`_report`'s tuple: code 0, or a failure code (the history untouched). I[I_T_OPT]
+    grows by this call's time.
     """
     clk = I[I_CLOCK : I_CLOCK + 2]
     t0 = now_ns(clk)
@@ -1059,16 +1079,47 @@ def npln_finish(F, I, x, out):  # noqa: ANN001, ANN201
         I[I_HAS_PLAN] = 1
         _results(F, I, out)
     I[I_T_OPT] += now_ns(clk) - t0
-    return code
+    return _report(F, I, code)
 
 
-@njit
-def eddm_step(P, T, F, I, x_in, refq, out):  # noqa: ANN001, ANN201
-    """One sample of an EDDM MPC (module docstring); returns 0, or the optimiser's failure code (history
-    untouched).
+@njit(nogil=False)  # sweeps run in processes, not threads: releasing the GIL would only add to each call
+def eddm_step(F, I, x_in, refq, out):  # noqa: ANN001, ANN201
+    """One sample of an EDDM MPC (module docstring): the state ``x_in`` (2n,), the reference window
+    ``refq`` (N + 1, n) -> :func:`_report`'s tuple, whose code is 0, QP_READY (MODE_NPLN_EXT) or the
+    optimiser's failure code (history untouched). On success ``out`` (N + 1, n) holds the torque (row
+    0) and the prediction (rows 1..N). The model is F's ``P`` (the EDDM's parameters,
+    :func:`models.fast.eddm.params_array`) with the period ``scal[SCAL_T]``.
 
     Phase times [ns] go to I[I_T_FREE], I[I_T_LIN], I[I_T_OPT] (opt up to the end of the epilogue).
     """
+    P = _f(F, I, F_P)
+    T = _f(F, I, F_SCAL)[SCAL_T]
+    return _report(F, I, _eddm_step(P, T, F, I, x_in, refq, out))
+
+
+@njit
+def _report(F, I, code):  # noqa: ANN001, ANN201
+    """What a step's record needs, returned by value: ``(code, status, iterations, active key, t_free_us,
+    t_lin_us, t_opt_us, cost)`` (one returned tuple costs less than reading them from I and F in Python).
+
+    The times are I's nanoseconds times 1e-3, as Python computes them; the key is I[I_ACT_KEY] (of this
+    sample only when code is 0).
+    """
+    return (
+        code,
+        I[I_STATUS],
+        I[I_ITERS],
+        I[I_ACT_KEY],
+        I[I_T_FREE] * 1e-3,
+        I[I_T_LIN] * 1e-3,
+        I[I_T_OPT] * 1e-3,
+        _f(F, I, F_SCAL)[SCAL_COST],
+    )
+
+
+@njit
+def _eddm_step(P, T, F, I, x_in, refq, out):  # noqa: ANN001, ANN201
+    """eddm_step's work; returns its code."""
     clk = I[I_CLOCK : I_CLOCK + 2]
     t0 = now_ns(clk)
     I[I_LIN_DONE] = 0
@@ -1113,17 +1164,16 @@ def eddm_step(P, T, F, I, x_in, refq, out):  # noqa: ANN001, ANN201
 
 @njit
 def _results(F, I, out):  # noqa: ANN001, ANN201
-    """The step's torque, prediction and cost into a fresh array ``out`` (n + nN + 1,), the result's record;
-    I[I_ACT_KEY] gets a key of the active set (its codes as bits, offset by the mode)."""
-    n = I[I_NJ]
+    """The step's torque (row 0) and prediction (rows 1..N) into a fresh array ``out`` (N + 1, n), the
+    result's record; I[I_ACT_KEY] gets a key of the active set (its codes as bits)."""
+    n, N = I[I_NJ], I[I_N]
     u = _f(F, I, F_U)
     pred = _f(F, I, F_PRED)
     for j in range(n):
-        out[j] = u[j]
-    nN = pred.shape[0]
-    for i in range(nN):
-        out[n + i] = pred[i]
-    out[n + nN] = _f(F, I, F_SCAL)[SCAL_COST]
+        out[0, j] = u[j]
+    for p in range(N):
+        for j in range(n):
+            out[1 + p, j] = pred[p * n + j]
     key = 0
     for i in range(I[I_NACT]):
         key |= 1 << I[I_ACT + i]
@@ -1145,6 +1195,7 @@ class FusedLayout:
         if n > 64:
             raise ValueError("FusedLayout: at most 64 joints")
         sizes = {
+            "P": P_SIZE,
             "psi": nN,
             "lam": nv,
             "umax": n,
@@ -1231,6 +1282,8 @@ def warm_up() -> None:
     nv = n * Nu
     lay = FusedLayout(n, N, Nu, 0, nv, nv)
     F, I = lay.F, lay.I
+    lay.view("P")[:] = P
+    lay.view("scal")[SCAL_T] = 0.005
     lay.view("psi")[:] = 1.0
     lay.view("lam")[:] = 1.0
     lay.view("umax")[:] = 10.0
@@ -1245,8 +1298,8 @@ def warm_up() -> None:
     refq = np.zeros((N + 1, n))
     for mode in (MODE_PREPARE, MODE_NPLA, MODE_NPLN, MODE_NO, MODE_NPLN_EXT):
         I[I_MODE] = mode
-        eddm_step(P, 0.005, F, I, np.zeros(4), refq, np.empty(n + n * N + 1))
-    npln_finish(F, I, np.zeros(nv), np.empty(n + n * N + 1))
+        eddm_step(F, I, np.zeros(4), refq, np.empty((N + 1, n)))
+    npln_finish(F, I, np.zeros(nv), np.empty((N + 1, n)))
     z = np.zeros(nv)
     hist = np.zeros((1, n))
     us = np.empty((N, n))
