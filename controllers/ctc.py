@@ -47,7 +47,7 @@ import numpy as np
 
 from controllers.base import Diagnostics, Reference, StepResult, check_config_keys
 from models.errors import ConfigError
-from models.fast import resolve_kernel
+from models.fast import resolve_kernel, warm_up
 from models.robot import RobotModel, as_robot, coulomb, coulomb_vector
 from models.validation import check_flag, check_float, joint_values, per_joint
 
@@ -265,7 +265,7 @@ class _CtcPidLaw:
             from models.fast import ctc as fast_ctc
             from models.fast.eddm import params_array
 
-            fast_ctc.warm_up()  # compile or load the kernels now, not in the first (timed) step
+            warm_up(("ctc",))  # compile or load the kernels now (once per process), not in the first step
             pf = getattr(config, "t_f", None)
             a = math.exp(-self.Tc / pf) if pf else 0.0
             self._W = fast_ctc.workspace(

@@ -95,7 +95,7 @@ def solve_npln(prob: StepProblem, lay: Layout, pred: Prediction) -> Solution:
     dU, eps, sol = lay.qp_solve_npl(prob.up_t, pred.G, pred.MtPsi, prob.e, pred.M, prob.Y0)
     if lay.compiled:  # the same sums in one kernel (in order, where numpy's BLAS may block them)
         predicted = np.empty(lay.n * lay.N)
-        cost = lay._fq.npl_post(prob.Y0, pred.M, dU, prob.Yref, lay.psi, lay.lam, predicted)
+        cost = lay._fm.npl_outputs(pred.M, dU, prob.Y0, prob.Yref, lay.psi, lay.lam, predicted)
     else:
         predicted = prob.Y0 + pred.M @ dU
         r = prob.Yref - predicted

@@ -75,7 +75,7 @@ class Layout:
             nv = self.nv
             self._rows_max = nv if self.ymax_t is not None else -1
             self._rows_min = (nv + n * N * (self.ymax_t is not None)) if self.ymin_t is not None else -1
-            self._empty = np.zeros(0)
+            self._b = np.zeros(nv)
 
     def _build_qp_layout(self) -> None:
         cfg, N, nv, n = self.config, self.N, self.nv, self.n
@@ -230,18 +230,18 @@ class Layout:
     def qp_solve_npl(  # noqa: ANN201
         self, up_t: np.ndarray, G: np.ndarray, MtPsi: np.ndarray, e: np.ndarray, M: np.ndarray, Y0: np.ndarray
     ):
-        """:meth:`qp_solve` with ``b = M' Psi e``, its data filled by one kernel
-        (:func:`models.fast.qp.npl_fill`) on the compiled path."""
+        """:meth:`qp_solve` with ``b = M' Psi e``; on the compiled path its data are filled by the
+        fused EDDM step's kernels (:func:`models.fast.mpc.npl_gradient`, :func:`models.fast.mpc.qp_data`)."""
         if not self.compiled:
             return self.qp_solve(up_t, G, MtPsi @ e, M, Y0)
-        nv = self.nv
+        nv, n = self.nv, self.n
         H, g, lo, hi, C = self.Hqp, self.gqp, self.lqp, self.uqp, self.Cqp
-        empty = self._empty
-        self._fq.npl_fill(
-            G, MtPsi, _f64(e), up_t, self.umax_t, M, _f64(Y0),
-            self.ymax_t if self.ymax_t is not None else empty,
-            self.ymin_t if self.ymin_t is not None else empty,
-            self._rows_max, self._rows_min, H, g, lo, hi, C,
+        fm = self._fm
+        b = self._b
+        fm.npl_gradient(MtPsi, _f64(e), b)
+        fm.qp_data(
+            G, b, up_t[:n], self._umax_j, M, _f64(Y0), self._ymax_j, self._ymin_j,
+            self._rows_max, self._rows_min, H, g, C, lo, hi,
         )  # fmt: skip
         sol = self.qp_backend().solve(H, g, C, lo, hi, self.lb, self.ub)
         x = sol.x

@@ -186,19 +186,24 @@ def compiled_model(robot: Any, Tc: float) -> Any:
 _WARM: dict[str, float] = {}
 
 
-def warm_up() -> dict[str, float]:
-    """Compile (or load from the disk cache) every kernel for the project's argument types.
+def warm_up(modules: tuple[str, ...] = ("eddm", "qp", "mpc", "ctc", "chain")) -> dict[str, float]:
+    """Compile (or load from the disk cache) the kernels of ``modules`` (default: all) for the
+    project's argument types, each once per process.
 
-    Returns ``{module: seconds}`` of the first call in this process (about 0.1-0.5 s per module
-    from the cache, tens of seconds on a cold cache); later calls return the same figures
-    without work. Empty without numba.
+    Returns ``{module: seconds}`` of each warmed module's first call in this process (about
+    0.1-0.5 s per module from the cache, tens of seconds on a cold cache); a module already warm
+    costs nothing. Empty without numba.
     """
-    if not AVAILABLE or _WARM:
+    if not AVAILABLE:
         return dict(_WARM)
-    from models.fast import chain, ctc, eddm, mpc, qp
+    import importlib
 
-    for mod in (eddm, qp, mpc, ctc, chain):
+    for name in modules:
+        full = f"models.fast.{name}"
+        if full in _WARM:
+            continue
+        mod = importlib.import_module(full)
         t0 = time.perf_counter()
         mod.warm_up()
-        _WARM[mod.__name__] = time.perf_counter() - t0
+        _WARM[full] = time.perf_counter() - t0
     return dict(_WARM)

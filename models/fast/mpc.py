@@ -497,40 +497,79 @@ def _active(F, I, up, dU, Y):  # noqa: ANN001, ANN201
 
 
 @njit
-def _qp(F, I, Gm, bvec, Mm, Y0):  # noqa: ANN001, ANN201
-    """Layout.qp_solve with gi_solve: the QP answer into F's qx; returns 0 or a failure code."""
-    n, N, Nu, d = I[I_NJ], I[I_N], I[I_NU], I[I_D]
-    nv = n * Nu
-    nq, n_in = I[I_NQ], I[I_NIN]
-    nN = n * N
-    H = _f(F, I, F_HQP).reshape((nq, nq))
-    g = _f(F, I, F_GQP)
-    C = _f(F, I, F_CQP).reshape((n_in, nq))
-    lo = _f(F, I, F_LQP)
-    hi = _f(F, I, F_UQP)
-    umax = _f(F, I, F_UMAX)
-    up = _f(F, I, F_HIST)[n * d : n * d + n]
+def npl_gradient(MtPsi, e, b):  # noqa: ANN001, ANN201
+    """``b = M' Psi e`` of the QP (23), each entry summed over the rows in order."""
+    nv, nN = MtPsi.shape
+    for a in range(nv):
+        s = 0.0
+        for r in range(nN):
+            s += MtPsi[a, r] * e[r]
+        b[a] = s
+
+
+@njit
+def qp_data(Gm, bvec, up, umax, Mm, Y0, ymax, ymin, rmax, rmin, H, g, C, lo, hi):  # noqa: ANN001, ANN201
+    """Layout.qp_solve's data around Y0: ``H[:nv, :nv] = G``, ``g[:nv] = -b``, the torque rows' bounds
+    ``-u_max - u(k-1) <= L dU <= u_max - u(k-1)`` and, from row ``rmax`` (``rmin``; -1: none), the
+    soft output rows ``M dU - eps <= y_max - Y0`` (``M dU + eps >= y_min - Y0``); ``up``, ``umax``,
+    ``ymax`` and ``ymin`` per joint."""
+    n = up.shape[0]
+    nv = Gm.shape[0]
+    nN = Mm.shape[0]
     for a in range(nv):
         for b in range(nv):
             H[a, b] = Gm[a, b]
         g[a] = -bvec[a]
-    for i in range(Nu):
+    for i in range(nv // n):
         for j in range(n):
             lo[n * i + j] = -umax[j] - up[j]
             hi[n * i + j] = umax[j] - up[j]
-    rmax, rmin = I[I_ROWS_MAX], I[I_ROWS_MIN]
     if rmax >= 0:
-        ymax = _f(F, I, F_YMAX)
         for r in range(nN):
             for c in range(nv):
                 C[rmax + r, c] = Mm[r, c]
             hi[rmax + r] = ymax[r % n] - Y0[r]
     if rmin >= 0:
-        ymin = _f(F, I, F_YMIN)
         for r in range(nN):
             for c in range(nv):
                 C[rmin + r, c] = Mm[r, c]
             lo[rmin + r] = ymin[r % n] - Y0[r]
+
+
+@njit
+def npl_outputs(Mm, x, Y0, Yref, psi, lam, pred):  # noqa: ANN001, ANN201
+    """``pred = Y0 + M dU`` for the first ``nv`` entries of ``x`` (dU), and the cost (7)
+    ``r' Psi r + dU' Lam dU`` of ``r = Yref - pred`` (the slack penalty is the caller's)."""
+    nN, nv = Mm.shape
+    s1 = 0.0
+    for r in range(nN):
+        s = 0.0
+        for c in range(nv):
+            s += Mm[r, c] * x[c]
+        pred[r] = Y0[r] + s
+        rr = Yref[r] - pred[r]
+        s1 += rr * (psi[r] * rr)
+    s2 = 0.0
+    for c in range(nv):
+        s2 += x[c] * (lam[c] * x[c])
+    return s1 + s2
+
+
+@njit
+def _qp(F, I, Gm, bvec, Mm, Y0):  # noqa: ANN001, ANN201
+    """Layout.qp_solve with gi_solve: the QP answer into F's qx; returns 0 or a failure code."""
+    n, d = I[I_NJ], I[I_D]
+    nq, n_in = I[I_NQ], I[I_NIN]
+    H = _f(F, I, F_HQP).reshape((nq, nq))
+    g = _f(F, I, F_GQP)
+    C = _f(F, I, F_CQP).reshape((n_in, nq))
+    lo = _f(F, I, F_LQP)
+    hi = _f(F, I, F_UQP)
+    up = _f(F, I, F_HIST)[n * d : n * d + n]
+    qp_data(
+        Gm, bvec, up, _f(F, I, F_UMAX), Mm, Y0, _f(F, I, F_YMAX), _f(F, I, F_YMIN),
+        I[I_ROWS_MAX], I[I_ROWS_MIN], H, g, C, lo, hi,
+    )  # fmt: skip
     if I[I_MODE] == MODE_NPLN_EXT:  # the QP is assembled; a Python backend solves it
         return 0
     x = _f(F, I, F_QX)
@@ -704,11 +743,7 @@ def _npln(F, I):  # noqa: ANN001, ANN201
     MtPsi = _f(F, I, F_MTPSI).reshape((nv, nN))
     M = _f(F, I, F_M).reshape((nN, nv))
     b = _f(F, I, F_BVEC)
-    for a in range(nv):
-        s = 0.0
-        for r in range(nN):
-            s += MtPsi[a, r] * e[r]
-        b[a] = s
+    npl_gradient(MtPsi, e, b)
     code = _qp(F, I, Gm, b, M, _f(F, I, F_Y0))
     if code != 0 or I[I_MODE] == MODE_NPLN_EXT:
         return code
@@ -722,24 +757,9 @@ def _npln_result(F, I):  # noqa: ANN001, ANN201
     nN = n * N
     nv = n * Nu
     M = _f(F, I, F_M).reshape((nN, nv))
-    Y0 = _f(F, I, F_Y0)
     x = _f(F, I, F_QX)
     pred = _f(F, I, F_PRED)
-    Yref = _f(F, I, F_YREF)
-    psi = _f(F, I, F_PSI)
-    lam = _f(F, I, F_LAM)
-    s1 = 0.0
-    for r in range(nN):
-        s = 0.0
-        for c in range(nv):
-            s += M[r, c] * x[c]
-        pred[r] = Y0[r] + s
-        rr = Yref[r] - pred[r]
-        s1 += rr * (psi[r] * rr)
-    s2 = 0.0
-    for c in range(nv):
-        s2 += x[c] * (lam[c] * x[c])
-    cost = s1 + s2
+    cost = npl_outputs(M, x, _f(F, I, F_Y0), _f(F, I, F_YREF), _f(F, I, F_PSI), _f(F, I, F_LAM), pred)
     nq = I[I_NQ]
     if nq > nv:
         se = 0.0
@@ -1300,6 +1320,11 @@ def warm_up() -> None:
         I[I_MODE] = mode
         eddm_step(F, I, np.zeros(4), refq, np.empty((N + 1, n)))
     npln_finish(F, I, np.zeros(nv), np.empty((N + 1, n)))
+    Mw, y, b = np.ones((n * N, nv)), np.zeros(n * N), np.zeros(nv)
+    npl_gradient(Mw.T.copy(), y, b)
+    qp_data(np.eye(nv), b, b[:n], b[:n], Mw, y, b[:n], b[:n], -1, -1, np.empty((nv, nv)), b.copy(),
+            np.empty((nv, nv)), b.copy(), b.copy())  # fmt: skip
+    npl_outputs(Mw, b, y, y, y, b, np.empty(n * N))
     z = np.zeros(nv)
     hist = np.zeros((1, n))
     us = np.empty((N, n))

@@ -431,59 +431,6 @@ def gi_solve(H, g, C, l, u, lb, ub, x):  # noqa: ANN001, ANN201
     return status, it
 
 
-@njit
-def npl_fill(G, MtPsi, e, up_t, umax_t, M, Y0, ymax_t, ymin_t, rows_max, rows_min, H, g, lo, hi, C):  # noqa
-    """Layout.qp_solve's data for MPC-NPLn (23) in one call: ``H[:nv, :nv] = G``, ``g[:nv] = -M' Psi e``,
-    the torque rows' bounds ``-u_max - u(k-1) <= L dU <= u_max - u(k-1)`` and, from row ``rows_max``
-    (``rows_min``; -1: none), the soft output rows ``M dU - eps <= y_max - Y0``
-    (``M dU + eps >= y_min - Y0``).
-
-    The same arithmetic as the numpy path, entry by entry, except ``M' Psi e``: summed in order here.
-    """
-    nv = G.shape[0]
-    nN = M.shape[0]
-    for a in range(nv):
-        for b in range(nv):
-            H[a, b] = G[a, b]
-        s = 0.0
-        row = MtPsi[a]
-        for r in range(nN):
-            s += row[r] * e[r]
-        g[a] = -s
-        lo[a] = -umax_t[a] - up_t[a]
-        hi[a] = umax_t[a] - up_t[a]
-    for which in range(2):
-        r0 = rows_max if which == 0 else rows_min
-        if r0 < 0:
-            continue
-        lim = ymax_t if which == 0 else ymin_t
-        bound = hi if which == 0 else lo
-        for r in range(nN):
-            Cr = C[r0 + r]
-            Mr = M[r]
-            for c in range(nv):
-                Cr[c] = Mr[c]
-            bound[r0 + r] = lim[r] - Y0[r]
-
-
-@njit
-def npl_post(Y0, M, dU, Yref, psi, lam, predicted):  # noqa: ANN001, ANN201
-    """``predicted = Y0 + M dU`` and the cost (7) ``r' Psi r + dU' Lam dU`` of ``r = Yref - predicted``."""
-    nN, nv = M.shape
-    cost = 0.0
-    for r in range(nN):
-        s = Y0[r]
-        Mr = M[r]
-        for c in range(nv):
-            s += Mr[c] * dU[c]
-        predicted[r] = s
-        d = Yref[r] - s
-        cost += d * (psi[r] * d)
-    for c in range(nv):
-        cost += dU[c] * (lam[c] * dU[c])
-    return cost
-
-
 def warm_up() -> None:
     """Compile (or load) this module's kernels for float64 arrays."""
     H = np.eye(2)
@@ -504,7 +451,3 @@ def warm_up() -> None:
     scale(H, g, C, lb, ub, d, Hs, gs, Cs, lbs, ubs)
     polish_system(H, g, C, l, u, lb, ub, np.zeros(3), np.empty((5, 5)), np.empty(5))
     check_answer(x, H, g, C, l, u, lb, ub, lb, ub, np.ones(1), -1, -1, 2, 1, 2, np.empty(2))
-    M, y = np.ones((1, 2)), np.zeros(1)
-    Hn, gn, lo, hi = np.empty((2, 2)), np.empty(2), np.empty(3), np.empty(3)
-    npl_fill(H, np.ones((2, 1)), y, g, g, M, y, y, y, -1, -1, Hn, gn, lo, hi, C)
-    npl_post(y, M, g, y, y, g, np.empty(1))
