@@ -228,6 +228,7 @@ def run(
         applied = np.full(n, -1, dtype=np.int64)
     status, reason = "ok", ""
     perf = time.perf_counter
+    external = sc.external_torque if sc.has_external_torque else None
     k_done = 0
     for k in range(n + 1):
         x = plant.state
@@ -265,9 +266,12 @@ def run(
         else:
             u_now = u
         ua[k] = u_now
-        tau = sc.external_torque(k * sc.Tc)
-        te[k] = tau
-        tau_ext = tau if any(tau.tolist()) else None  # None: no external torque (cheaper than tau.any())
+        if external is None:
+            tau_ext = None  # te[k] stays zero
+        else:
+            tau = external(k * sc.Tc)
+            te[k] = tau
+            tau_ext = tau if any(tau.tolist()) else None  # None: no external torque (cheaper than tau.any())
         try:
             if realtime:
                 c_us = trace[k] if trace is not None else cs[k] * 1e6

@@ -311,6 +311,11 @@ class Scenario:
             Tp=self.Tp,
         )
 
+    @property
+    def has_external_torque(self) -> bool:
+        """Whether :meth:`external_torque` is ever nonzero (the Zu disturbance)."""
+        return "Zu" in self._parts()
+
     def external_torque(self, t: float) -> np.ndarray:
         """External joint torque acting from time t over the next control interval [N m], (n,)."""
         tau = np.zeros(self.n_joints)

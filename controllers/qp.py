@@ -50,14 +50,60 @@ def installed_solvers() -> tuple[str, ...]:
 
 
 def check_solver(name: str) -> None:
-    """Raise a ConfigError naming ``solver`` unless ``name`` is an installed backend."""
+    """Raise a ConfigError naming ``solver`` unless ``name`` is an installed backend.
+
+    The built-in backends are accepted without importing qpsolvers (and scipy, about 0.2 s in every
+    fresh process): proxsuite is a declared dependency, goldfarb-idnani needs numba.
+    """
+    if name == PROXSUITE:
+        return
+    if name == GOLDFARB_IDNANI:
+        from models.fast import AVAILABLE
+
+        if AVAILABLE:
+            return
     names = installed_solvers()
     if not isinstance(name, str) or name not in names:
         raise ConfigError(f"solver: {name!r} is not an installed QP solver; installed: {', '.join(names)}")
 
 
+def _lapack_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(A, b)`` for a float64 matrix and vector: the same LAPACK call (the same bits)
+    without numpy's argument checks, about 2 us less. Raises LinAlgError for a singular ``A``."""
+    if _SOLVE1 is None:  # pragma: no cover - numpy without the gufunc: its public solve
+        return np.linalg.solve(A, b)
+    with np.errstate(invalid="raise", over="ignore", divide="ignore", under="ignore"):
+        try:
+            return _SOLVE1(A, b, signature="dd->d")
+        except FloatingPointError:  # LAPACK's info > 0 (numpy's solve raises LinAlgError then)
+            raise np.linalg.LinAlgError("Singular matrix") from None
+
+
+try:  # numpy's own gufunc behind np.linalg.solve for a vector right-hand side
+    from numpy.linalg import _umath_linalg
+
+    _SOLVE1 = _umath_linalg.solve1
+except (ImportError, AttributeError):  # pragma: no cover
+    _SOLVE1 = None
+
+
+def _finite(a: np.ndarray) -> bool:
+    """``np.isfinite(a).all()`` for a short vector, without numpy's reductions (about 1 us less)."""
+    return all(map(math.isfinite, a.tolist()))
+
+
+def _within(a: np.ndarray, b: np.ndarray, tol: float) -> bool:
+    """``np.abs(a - b).max() <= tol`` for short vectors (NaN gives False, as there)."""
+    return all(abs(v) <= tol for v in (a - b).tolist())
+
+
 POLISH_TOL = 1e-7
 """A polished point may move at most this far from ProxQP's (in the scaled variables)."""
+INTERIOR_MARGIN = 1e-8
+"""ProxsuiteDense's compiled path takes the unconstrained minimiser as the answer, without calling
+ProxQP, when it misses every finite bound b by more than INTERIOR_MARGIN (1 + |b|) (scaled variables)."""
+INTERIOR = "interior"
+"""QpSolution.status of such an answer (0 iterations)."""
 
 
 def polish(
@@ -149,12 +195,19 @@ class ProxsuiteDense:
     name = PROXSUITE
 
     def __init__(
-        self, n: int, n_in: int, eps_abs: float = 1e-11, max_iter: int = 50, compiled: bool = False
+        self,
+        n: int,
+        n_in: int,
+        eps_abs: float = 1e-11,
+        max_iter: int = 50,
+        compiled: bool = False,
+        interior: bool = False,
     ) -> None:
         from proxsuite import proxqp
 
         self._proxqp = proxqp
         self._fq = None
+        self._try_interior = compiled and interior
         if compiled:  # the scaling and the polish as kernels (models.fast.qp), into buffers kept here
             from models.fast import qp as fq
 
@@ -164,6 +217,7 @@ class ProxsuiteDense:
             )
             self._K = np.empty((2 * n + n_in, 2 * n + n_in))
             self._rhs = np.empty(2 * n + n_in)
+            self._z0 = np.zeros(n_in + n)  # no active constraint: the polish system is H y = -g
         self.n, self.n_in = n, n_in
         self._eps_abs, self._max_iter = eps_abs, max_iter
         self._solved = proxqp.QPSolverOutput.PROXQP_SOLVED
@@ -202,10 +256,33 @@ class ProxsuiteDense:
         if m < 0:
             return x
         try:
-            xp = np.linalg.solve(self._K[:m, :m], self._rhs[:m])[: len(x)]
+            xp = _lapack_solve(self._K[:m, :m], self._rhs[:m])[: len(x)]
         except np.linalg.LinAlgError:
             return x
-        return xp if np.abs(xp - x).max() <= POLISH_TOL else x
+        return xp if _within(xp, x, POLISH_TOL) else x
+
+    def _interior(self, H, g, C, l, u, lb, ub):  # noqa: ANN001, ANN202
+        """The unconstrained minimiser ``-H^-1 g`` of the scaled problem if it lies strictly inside every
+        bound (INTERIOR_MARGIN), else None.
+
+        A strictly convex QP whose unconstrained minimiser is feasible has it as its only solution,
+        with every multiplier zero. That is the point :meth:`_polish` computes from ProxQP's answer
+        on an empty active set, by the same system and the same numpy solve, so this answer is the
+        same to the last bit. Most MPC samples have no active limit, and this skips ProxQP's call
+        (20-50 us) for them.
+
+        What it does change is ProxQP's warm start for the next QP (an older result). After the
+        polish that moves later answers only by rounding (another active set near a degenerate
+        bound, or a refused polish); MPC-NPLn's ISEs move by 1e-12 at most. MPC-NO's SQP turns such
+        rounding into other iterates within its tolerance (ISE up to 3e-9 relative on the paper's
+        step runs), so its layouts do not use it (``Layout(interior_qp=False)``).
+        """
+        m = self._fq.polish_system(H, g, C, l, u, lb, ub, self._z0, self._K, self._rhs)
+        try:
+            xs = _lapack_solve(self._K[:m, :m], self._rhs[:m])[: self.n]
+        except np.linalg.LinAlgError:
+            return None
+        return xs if self._fq.strictly_inside(C, l, u, lb, ub, xs, INTERIOR_MARGIN) else None
 
     def reset(self) -> None:
         """Forget the warm start (a fresh problem object: init() alone keeps the previous result)."""
@@ -240,6 +317,11 @@ class ProxsuiteDense:
         else:
             d, Hs, gs, Cs, lbs, ubs = self._buf
             fq.scale(H, g, C, lb, ub, d, Hs, gs, Cs, lbs, ubs)
+            xs = self._interior(Hs, gs, Cs, l, u, lbs, ubs) if self._try_interior else None
+            if xs is not None:
+                x = xs * d
+                if _finite(x):
+                    return QpSolution(x, INTERIOR, 0)
         qp = self._qp
         if self._initialised:
             qp.update(H=Hs, g=gs, C=Cs, l=l, u=u, l_box=lbs, u_box=ubs)
@@ -259,7 +341,7 @@ class ProxsuiteDense:
             else:
                 xs = self._polish(Hs, gs, Cs, l, u, lbs, ubs, qp.results.x, qp.results.z)
             x = xs * d
-            if np.isfinite(x).all():
+            if _finite(x):
                 return QpSolution(x, status.name, int(info.iter))
         self.reset()  # a failed solve must not seed the next warm start
         first = f"proxsuite {status.name}"
@@ -437,17 +519,19 @@ class GoldfarbIdnani:
 
 
 def make_backend(
-    name: str, n: int, n_in: int, eps_abs: float = 1e-11, compiled: bool = False
+    name: str, n: int, n_in: int, eps_abs: float = 1e-11, compiled: bool = False, interior: bool = False
 ) -> ProxsuiteDense | DaqpDirect | GoldfarbIdnani | QpsolversBackend:
     """The backend called ``name`` for a problem with ``n`` variables and ``n_in`` rows of C.
 
     ``compiled``: run the proxsuite backend's scaling and polish system as kernels (the same numbers).
+    ``interior`` (with ``compiled``): let it answer with the unconstrained minimiser when that is
+    strictly feasible, without calling ProxQP (:meth:`ProxsuiteDense._interior`).
     """
     check_solver(name)
     if not (math.isfinite(eps_abs) and eps_abs > 0.0):
         raise ConfigError(f"qp_eps_abs: must be a finite number > 0, got {eps_abs!r}")
     if name == PROXSUITE:
-        return ProxsuiteDense(n, n_in, eps_abs, compiled=compiled)
+        return ProxsuiteDense(n, n_in, eps_abs, compiled=compiled, interior=interior)
     if name == DAQP:
         return DaqpDirect(n, n_in)
     if name == GOLDFARB_IDNANI:

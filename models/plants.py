@@ -163,6 +163,11 @@ class MujocoPlant:
     discovery (``mjDSBL_ISLAND``): all its constraints then lie in one island spanning every
     degree of freedom, so discovery only adds work (about a tenth of a step for the EDDM) and
     the solve is the same, bit for bit (tests/test_plants.py checks the trajectories).
+
+    MuJoCo's profiler clock (``mjcb_time``, process-wide) is set to one that reads 0, unless
+    something else set it first (:func:`quiet_profiler`): its clock reads cost about 30 % of a
+    step of the EDDM and change nothing in the state. ``MjData.timer`` then counts stages but
+    no durations.
     """
 
     def __init__(
@@ -176,6 +181,7 @@ class MujocoPlant:
     ) -> None:
         self.dt = _check_tp(Tp)
         _install_warning_handler()
+        quiet_profiler()
         self.model = model
         self.model.opt.timestep = self.dt
         if model.ntree == 1:
@@ -201,6 +207,11 @@ class MujocoPlant:
         self._warn_ids = [int(getattr(mujoco.mjtWarning, w)) for w in _BAD_WARNINGS]
         self._warn_counts = self.data.warning.number
         """A live view of MuJoCo's warning counters (read after each step without copying them)."""
+        lo, hi = min(self._warn_ids), max(self._warn_ids) + 1
+        self._bad_counts = self._warn_counts[lo:hi] if hi - lo == len(self._warn_ids) else self._warn_counts
+        """The counters of the blow-up warnings (a contiguous view when they are, as in MuJoCo 3-4)."""
+        self._ext_set = False
+        """Whether qfrc_applied holds a nonzero external torque (else it is zero since the reset)."""
         self._t0 = 0.0
         self._k = 0
         self.reset(np.zeros(self.n), np.zeros(self.n))
@@ -223,6 +234,7 @@ class MujocoPlant:
         d.time = float(t)
         self._t0 = float(t)
         self._k = 0
+        self._ext_set = False  # mj_resetData zeroed qfrc_applied
         mujoco.mj_forward(m, d)
 
     def step(self, u: Sequence[float], n_substeps: int, tau_ext: Sequence[float] | None = None) -> None:
@@ -231,29 +243,53 @@ class MujocoPlant:
         ua, ea = _torques(u, tau_ext, self.u_max, self._u_min)
         d = self.data
         d.ctrl[self._ctrl] = ua
-        d.qfrc_applied[self._v] = 0.0 if ea is None else ea
+        if ea is not None:
+            d.qfrc_applied[self._v] = ea
+            self._ext_set = True
+        elif self._ext_set:
+            d.qfrc_applied[self._v] = 0.0
+            self._ext_set = False
         mujoco.mj_step(self.model, d, nstep=n)
         self._k += n
-        counts = self._warn_counts
-        for i, w in enumerate(self._warn_ids):
-            if counts[w]:
-                name = _BAD_WARNINGS[i]
-                text = f" ({_LAST_WARNING[0]})" if _LAST_WARNING else ""
-                raise PlantError(
-                    f"MuJoCo reported {name}{text} at t = {self.time:.4f} s and reset the simulation "
-                    "(a numerical blow-up: torques or disturbances far too large for this model)"
-                )
+        if any(self._bad_counts.tolist()):
+            counts = self._warn_counts
+            for i, w in enumerate(self._warn_ids):
+                if counts[w]:
+                    name = _BAD_WARNINGS[i]
+                    text = f" ({_LAST_WARNING[0]})" if _LAST_WARNING else ""
+                    raise PlantError(
+                        f"MuJoCo reported {name}{text} at t = {self.time:.4f} s and reset the simulation "
+                        "(a numerical blow-up: torques or disturbances far too large for this model)"
+                    )
 
     @property
     def state(self) -> np.ndarray:
         """``[q; qd]`` ([rad], [rad/s]), (2n,)."""
         d = self.data
-        return np.concatenate((d.qpos[self._q], d.qvel[self._v]))
+        return np.array(d.qpos[self._q].tolist() + d.qvel[self._v].tolist())
 
     @property
     def time(self) -> float:
         """Simulated time [s] (``t0 + k Tp``, free of accumulated rounding)."""
         return self._t0 + self._k * self.dt
+
+
+def quiet_profiler() -> bool:
+    """Give MuJoCo a profiler clock that reads 0 (:func:`models.fast.null_clock`), once per process.
+
+    Left alone when another ``mjcb_time`` is installed (a user's profiling) or without numba.
+    Returns whether the null clock is in place.
+    """
+    from models.fast import null_clock
+
+    clock = null_clock()
+    if clock is None:
+        return False
+    current = mujoco.get_mjcb_time()
+    if current is None:
+        mujoco.set_mjcb_time(clock.ctypes)
+        return True
+    return current is clock.ctypes
 
 
 class EulerPlant:

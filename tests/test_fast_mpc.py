@@ -161,6 +161,33 @@ def test_closed_loop_equals_the_reference_path(cls, cfg):
         np.testing.assert_array_equal(b, a)
 
 
+def test_fused_npln_answers_interior_qps_itself_and_hands_the_others_to_proxsuite():
+    """MPC-NPLn on proxsuite: the fused kernel answers a QP whose unconstrained minimiser is strictly
+    feasible (0 QP iterations) and hands the others to ProxQP; both kinds of sample agree with the
+    reference path (instances of two samples, half with a far target: torque limits active)."""
+    py, co = _pair(MpcNPLn)
+    assert co.fused.I[fm.I_INTERIOR] == 1 and py.fused is None
+    kinds = {"interior": 0, "proxqp": 0}
+    for x, u_prev, target in _instances(3, 40):
+        ref = _ref(target)
+        for ctrl in (py, co):
+            ctrl.reset(x, u_prev)
+            ctrl.step(x, ref)
+        a, b = py.step(x + 1e-4, ref), co.step(x + 1e-4, ref)
+        inside = co.fused.I[fm.I_QP_DONE] == 1
+        kinds["interior" if inside else "proxqp"] += 1
+        assert (b.diagnostics.iterations == 0) if inside else (b.diagnostics.iterations > 0)
+        # The reference path's answers carry ProxQP's tolerance where its polish did not apply: 1e-9 N m.
+        np.testing.assert_allclose(b.u, a.u, rtol=1e-12, atol=1e-9)
+        if inside:  # the kernel's answer is the unconstrained minimiser, exact to rounding: H x + g = 0
+            H, g = co.fused._qp_views[:2]
+            qx = co.fused.layout.view("qx")
+            assert np.abs(H @ qx + g).max() <= 1e-12 * np.abs(g).max()
+        assert b.diagnostics.active == a.diagnostics.active
+    assert kinds["interior"] >= 5 and kinds["proxqp"] >= 5, kinds
+    assert MpcNPLn(MpcConfig(solver=GI)).fused.I[fm.I_INTERIOR] == 0  # its own QP solver does that anyway
+
+
 @pytest.mark.parametrize("d", [0, 1, 3])
 @pytest.mark.parametrize("Nu", [1, 2, 3])
 def test_condense_equals_the_reference_linearisation(d, Nu):

@@ -144,3 +144,57 @@ def test_compiled_answer_check_gives_the_same_verdicts(soft):
         assert outcome[0] == outcome[1]
         verdicts.add(outcome[0].split(" by ")[0].split(" (objective")[0])
     assert len(verdicts) >= 3
+
+
+def test_strictly_inside_keeps_a_margin_and_ignores_infinite_bounds():
+    """strictly_inside: every finite bound missed by more than margin (1 + |b|) (1.5e-8 at b = 0.5);
+    infinite ones never bind."""
+    C = np.array([[1.0, 1.0]])
+    inf = np.inf
+    x = np.array([0.25, 0.25])
+    free = (np.array([-inf]), np.array([inf]), np.full(2, -inf), np.full(2, inf))
+    assert fq.strictly_inside(C, *free, x, 1e-8)
+    assert fq.strictly_inside(C, np.array([-1.0]), np.array([0.5 + 1.6e-8]), *free[2:], x, 1e-8)
+    assert not fq.strictly_inside(C, np.array([-1.0]), np.array([0.5 + 1.4e-8]), *free[2:], x, 1e-8)
+    assert not fq.strictly_inside(C, np.array([0.5]), np.array([inf]), *free[2:], x, 1e-8)  # on a row's bound
+    assert not fq.strictly_inside(C, *free[:2], np.array([-1.0, 0.25]), np.full(2, inf), x, 1e-8)
+    assert not fq.strictly_inside(C, *free[:2], np.full(2, -inf), np.array([0.25, 1.0]), x, 1e-8)
+    assert not fq.strictly_inside(C, *free, np.array([np.nan, 0.0]), 1e-8)
+
+
+def test_interior_answers_equal_proxsuites_polished_ones_bit_for_bit():
+    """With ``interior``, a QP whose unconstrained minimiser is strictly feasible is answered without ProxQP
+    (status 'interior', 0 iterations) by exactly the point ProxQP + polish gives; any other QP goes to
+    ProxQP as before."""
+    rng = np.random.default_rng(5)
+    interior = solved = 0
+    for _ in range(400):
+        H, g, C, lo, hi, lb, ub = _random_qp(rng)
+        if rng.random() < 0.5:  # widen the bounds so that about half the problems are unconstrained
+            lo, hi, lb, ub = 50.0 * lo, 50.0 * hi, 50.0 * lb, 50.0 * ub
+        n, m = len(g), len(lo)
+        ref = make_backend("proxsuite", n, m, compiled=True).solve(H, g, C, lo, hi, lb, ub)
+        fast = make_backend("proxsuite", n, m, compiled=True, interior=True)
+        sol = fast.solve(H, g, C, lo, hi, lb, ub)
+        if sol.status == "interior":
+            interior += 1
+            assert sol.iterations == 0 and not fast._initialised  # ProxQP was not called
+            x0 = np.linalg.solve(H, -g)
+            assert np.all(C @ x0 < hi) and np.all(C @ x0 > lo) and np.all(x0 < ub) and np.all(x0 > lb)
+            np.testing.assert_array_equal(sol.x, ref.x)
+        else:
+            solved += 1
+            assert sol.status == ref.status == "PROXQP_SOLVED" and fast._initialised
+            # the same ProxQP solve (its unpolished answers round with the alignment of its buffers)
+            np.testing.assert_allclose(sol.x, ref.x, rtol=1e-9, atol=1e-12)
+    assert interior > 100 and solved > 100
+
+
+def test_mpc_no_keeps_proxqp_on_every_qp_and_the_npls_may_skip_it():
+    """MPC-NO's layout calls ProxQP for every QP (its SQP would turn the other warm start into other
+    iterates); MPC-NPLn's may answer interior QPs directly. Only on the compiled path."""
+    from controllers.mpc.controller import MpcNO, MpcNPLn
+
+    assert MpcNO(MpcConfig()).layout.qp_backend()._try_interior is False
+    assert MpcNPLn(MpcConfig()).layout.qp_backend()._try_interior is True
+    assert MpcNPLn(MpcConfig(kernel="python")).layout.qp_backend()._try_interior is False

@@ -349,3 +349,46 @@ def test_all_finite_is_numpys_answer() -> None:
     for a in cases:
         arr = np.array(a, dtype=float)
         assert all_finite(arr) == bool(np.isfinite(arr).all()), a
+
+
+def test_an_external_torque_stops_acting_when_it_is_withdrawn() -> None:
+    """After a step with tau_ext, a step without it (None) acts as one with zero external torque."""
+    def states(off):  # noqa: ANN001, ANN202
+        plant = MujocoPlant.eddm()
+        plant.reset(np.zeros(2), np.zeros(2))
+        out = []
+        for k in range(40):
+            tau = (3.0, -1.0) if 10 <= k < 20 else off
+            plant.step((5.0, 1.0), 50, tau)
+            out.append(plant.state)
+        assert not plant.data.qfrc_applied.any() or off is not None
+        return np.array(out)
+
+    np.testing.assert_array_equal(states(None), states((0.0, 0.0)))
+
+
+def test_mujocos_profiler_clock_reads_zero_and_changes_no_state() -> None:
+    """A MujocoPlant installs the null profiler clock (once, process-wide) unless another clock is set;
+    the states equal those simulated with a real clock, bit for bit."""
+    pytest.importorskip("numba")
+    from models.plants import quiet_profiler
+
+    MujocoPlant.eddm()
+    null = mujoco.get_mjcb_time()
+    assert null is not None and quiet_profiler()
+    fast = _stick_slip_states(MujocoPlant.eddm(P1), 200)
+    timer = int(mujoco.mjtTimer.mjTIMER_STEP)
+    plant = MujocoPlant.eddm(P1)
+    assert plant.data.timer[timer].duration == 0.0
+    import time
+
+    mujoco.set_mjcb_time(time.perf_counter)  # a user's own clock: left alone
+    try:
+        assert not quiet_profiler()
+        timed = MujocoPlant.eddm(P1)
+        assert mujoco.get_mjcb_time() is time.perf_counter
+        states = _stick_slip_states(timed, 200)
+        assert timed.data.timer[timer].duration > 0.0
+    finally:
+        mujoco.set_mjcb_time(null)
+    np.testing.assert_array_equal(fast, states)

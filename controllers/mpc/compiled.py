@@ -27,6 +27,7 @@ from controllers.base import Diagnostics, Reference, StepResult
 from controllers.mpc.history import TorqueHistory
 from controllers.mpc.prediction import Prediction
 from controllers.mpc.problem import Layout, StepProblem
+from controllers.qp import INTERIOR_MARGIN, PROXSUITE
 from models.errors import EddmError
 from models.fast import mpc as fm
 from models.fast.qp import GI_STATUS
@@ -286,6 +287,7 @@ class FusedEddmStep:
         scal[fm.SCAL_RHO] = cfg.slack_penalty
         scal[fm.SCAL_TOL] = cfg.tol
         scal[fm.SCAL_T] = ctrl.model.Tc
+        scal[fm.SCAL_MARGIN] = INTERIOR_MARGIN
         nq, n_in = lay.qp_n, lay.qp_n_in
         v("hqp")[:] = lay.Hqp.ravel()
         v("gqp")[:] = lay.gqp
@@ -303,6 +305,8 @@ class FusedEddmStep:
         I[fm.I_DIST] = int(cfg.disturbance_model)
         I[fm.I_TREF] = int(lay.tpow is not None)
         I[fm.I_MODE] = mode
+        # MPC-NPLn on proxsuite: interior QPs are answered in the kernel, as the compiled backend would
+        I[fm.I_INTERIOR] = int(mode == fm.MODE_NPLN_EXT and lay.interior_qp and cfg.solver == PROXSUITE)
         I[fm.I_USES_NPL] = int(ctrl.uses_npl)
         I[fm.I_ROWS_MAX] = nv if lay.ymax_t is not None else -1
         I[fm.I_ROWS_MIN] = (nv + nN * (lay.ymax_t is not None)) if lay.ymin_t is not None else -1

@@ -48,6 +48,9 @@ class MpcController:
     name: ClassVar[str] = "mpc"
     uses_npl: ClassVar[bool] = True
     """Whether the free trajectory and the linearisation are computed before optimising."""
+    interior_qp: ClassVar[bool] = True
+    """Whether the compiled proxsuite backend may skip ProxQP when the unconstrained minimiser is
+    strictly feasible (:attr:`controllers.mpc.problem.Layout.interior_qp`)."""
 
     def __init__(
         self, config: MpcConfig | None = None, Tc: float = 0.005, robot: RobotModel | LumpedParams | None = None
@@ -63,13 +66,13 @@ class MpcController:
         self.kernel = resolve_kernel(config.kernel)
         """'python' (the readable reference path) or 'compiled' (the numba kernels)."""
         compiled = self.kernel == "compiled"
-        if compiled:  # compile or load every kernel now, not in the first (timed) step; once per process
-            warm_up()
         self.model = compiled_model(robot, Tc) if compiled else robot.discrete(Tc)
+        if compiled:  # load the kernels it runs now, not in the first (timed) step; once per process
+            warm_up(("qp", "mpc", *getattr(self.model, "kernel_modules", ())))
         self.Tc = self.model.Tc
         self.n = robot.n
         self.horizon = config.N
-        self.layout = Layout(config, robot.n, robot.u_max, self.kernel)
+        self.layout = Layout(config, robot.n, robot.u_max, self.kernel, self.interior_qp)
         k1 = config.npla_gain == "k1" or (config.npla_gain == "auto" and config.nrlin > 1)
         self.prediction_k1 = k1
         self.estimator = DisturbanceEstimator(self.model, config.disturbance_model, config.v_smoothing)
@@ -286,6 +289,7 @@ class MpcNO(MpcController):
 
     name: ClassVar[str] = "mpc-no"
     uses_npl: ClassVar[bool] = False
+    interior_qp: ClassVar[bool] = False  # its SQP amplifies the warm-start change (ProxsuiteDense._interior)
 
     def _no(self, prob: StepProblem):  # noqa: ANN202
         return solve_no(prob, self.layout, self.prediction, self._plan)

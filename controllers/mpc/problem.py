@@ -36,10 +36,15 @@ class Layout:
     u_max : torque limits [N m], (n,).
     """
 
-    def __init__(self, config: MpcConfig, n: int, u_max: np.ndarray, kernel: str = "python") -> None:
+    def __init__(
+        self, config: MpcConfig, n: int, u_max: np.ndarray, kernel: str = "python", interior_qp: bool = True
+    ) -> None:
         cfg = config
         self.compiled = kernel == "compiled"
         """Whether the answer check, merit and active set run as compiled kernels (the same arithmetic)."""
+        self.interior_qp = interior_qp
+        """Whether a compiled proxsuite backend may answer with a strictly feasible unconstrained minimiser
+        without calling ProxQP (:meth:`controllers.qp.ProxsuiteDense._interior`)."""
         N, Nu, d = cfg.N, cfg.Nu, cfg.delay
         self.config = cfg
         self.n, self.N, self.Nu, self.d = n, N, Nu, d
@@ -53,6 +58,7 @@ class Layout:
         self.psi_col = self.psi[:, None]
         self.umax = tuple(float(v) for v in u_max)
         self.umax_t = np.tile(np.asarray(self.umax), Nu)
+        self._umin_t = -self.umax_t
         self.du_max = per_joint(cfg.du_max, n, "du_max")
         self.du_t = np.tile(np.asarray(self.du_max), Nu) if self.du_max is not None else np.full(nv, _INF)
         self.L = np.kron(np.tril(np.ones((Nu, Nu))), np.eye(n))
@@ -94,6 +100,8 @@ class Layout:
         self.uqp = np.full(n_in, _INF)
         self.lb = np.concatenate([-self.du_t, np.zeros(ns)])
         self.ub = np.concatenate([self.du_t, np.full(ns, _INF)])
+        self._boxed = bool(np.isfinite(self.lb).any() or np.isfinite(self.ub).any())
+        """Whether the QP has a finite box bound (else projecting an answer onto the box is a no-op)."""
         self._lb_tol = self.lb - ANSWER_TOL * (1.0 + np.abs(self.lb))
         self._ub_tol = self.ub + ANSWER_TOL * (1.0 + np.abs(self.ub))
         # Constraint tolerances, fixed per row: torque rows are at most 2 u_max in size, output rows a
@@ -123,7 +131,9 @@ class Layout:
         """The QP backend, allocated on first use and kept warm."""
         if self._qp is None:
             cfg = self.config
-            self._qp = make_backend(cfg.solver, self.qp_n, self.qp_n_in, cfg.qp_eps_abs, self.compiled)
+            self._qp = make_backend(
+                cfg.solver, self.qp_n, self.qp_n_in, cfg.qp_eps_abs, self.compiled, self.interior_qp
+            )
         return self._qp
 
     def reset(self) -> None:
@@ -206,7 +216,7 @@ class Layout:
         g = self.gqp
         g[:nv] = -b
         lo, hi = self.lqp, self.uqp
-        np.subtract(-self.umax_t, up_t, out=lo[:nv])
+        np.subtract(self._umin_t, up_t, out=lo[:nv])
         np.subtract(self.umax_t, up_t, out=hi[:nv])
         C = self.Cqp
         if self.soft:
@@ -224,7 +234,8 @@ class Layout:
         self.check_answer(x, H, g, C, lo, hi)
         # An accepted answer is within ANSWER_TOL of its box; project it onto the box exactly, so that a
         # rate limit holds to the last bit even after a loose-tolerance retry of the solver.
-        np.clip(x, self.lb, self.ub, out=x)
+        if self._boxed:
+            np.clip(x, self.lb, self.ub, out=x)
         return x[:nv], (x[nv:] if self.soft else None), sol
 
     def qp_solve_npl(  # noqa: ANN201
@@ -246,7 +257,8 @@ class Layout:
         sol = self.qp_backend().solve(H, g, C, lo, hi, self.lb, self.ub)
         x = sol.x
         self.check_answer(x, H, g, C, lo, hi)
-        np.clip(x, self.lb, self.ub, out=x)  # as in qp_solve
+        if self._boxed:  # as in qp_solve
+            np.clip(x, self.lb, self.ub, out=x)
         return x[:nv], (x[nv:] if self.soft else None), sol
 
     def check_answer(

@@ -183,6 +183,29 @@ def compiled_model(robot: Any, Tc: float) -> Any:
     return robot.discrete(Tc)
 
 
+_NULL_CLOCK: Any = None
+
+
+def null_clock() -> Any:
+    """A native ``double clock(void)`` that returns 0 (a numba ``cfunc``, made once per process and
+    cached on disk), or None without numba.
+
+    :class:`models.plants.MujocoPlant` installs it as MuJoCo's ``mjcb_time``: MuJoCo reads that clock
+    twice around each stage of every step for its profiler (``MjData.timer``), and for a two-link
+    arm those reads were about 30 % of ``mj_step`` (2.0 us against 1.4 us per step, the same state
+    to the last bit).
+    """
+    global _NULL_CLOCK
+    if _NULL_CLOCK is None and AVAILABLE:
+
+        @_numba.cfunc("float64()", cache=True)
+        def zero_clock():  # noqa: ANN202
+            return 0.0
+
+        _NULL_CLOCK = zero_clock
+    return _NULL_CLOCK
+
+
 _WARM: dict[str, float] = {}
 
 

@@ -438,6 +438,8 @@ class CompiledChainModel(EulerModel):
     """
 
     compiled = True
+    kernel_modules = ("chain",)
+    """The kernel modules it runs (for :func:`models.fast.warm_up`; chain's warms its derivatives too)."""
 
     def __init__(self, robot: Any, Tc: float, K: np.ndarray) -> None:
         from models.fast import chain_derivatives  # it imports this module's kernels

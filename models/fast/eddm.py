@@ -317,6 +317,8 @@ class CompiledEddmModel(EddmModel):
     """Every method is a compiled kernel."""
     fused = True
     """The MPC controllers may run one fused kernel per sample on this model (models.fast.mpc.eddm_step)."""
+    kernel_modules = ("eddm",)
+    """The kernel modules it runs (for :func:`models.fast.warm_up`)."""
 
     def __init__(self, params: LumpedParams | EddmAnalytic, Tc: float) -> None:
         super().__init__(params, Tc)

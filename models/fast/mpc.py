@@ -29,7 +29,7 @@ import numpy as np
 from models.fast import njit, now_ns
 from models.fast.eddm import free_into, jacobians_into, predict_into, sens_into, step
 from models.fast.linalg import chol_solve_vec, cholesky
-from models.fast.qp import check_answer, gi_solve
+from models.fast.qp import check_answer, gi_solve, strictly_inside
 
 # -- modes, statuses, failure codes -------------------------------------------------------------------
 MODE_PREPARE = 0
@@ -64,6 +64,11 @@ I_STATUS, I_ITERS, I_NACT, I_T_FREE, I_T_LIN, I_T_OPT, I_FAIL, I_NPLAN, I_LIN_DO
 I_ACT_KEY = 31
 """The active set as bits (one per code; the order of the names follows the optimiser, fixed per mode)."""
 I_CLOCK = 32  # two int64 of clock scratch
+I_INTERIOR = 34
+"""MODE_NPLN_EXT: 1 to try the unconstrained minimiser before handing the QP to Python (the compiled
+proxsuite backend's interior answer, :meth:`controllers.qp.ProxsuiteDense._interior`)."""
+I_QP_DONE = 35
+"""MODE_NPLN_EXT: 1 when this sample's QP was answered here (interior), 0 when it waits for Python."""
 I_ACT = 40  # active-constraint codes, up to 5 n of them
 FIELDS = (
     # constants
@@ -130,10 +135,13 @@ FIELDS = (
     "r",
     "S",
     "us",
+    # interior QP answers (MODE_NPLN_EXT)
+    "hch",
+    "gneg",
 )
-SCAL_SMOOTH, SCAL_RHO, SCAL_TOL, SCAL_COST, SCAL_T = range(5)
+SCAL_SMOOTH, SCAL_RHO, SCAL_TOL, SCAL_COST, SCAL_T, SCAL_MARGIN = range(6)
 """Slots of the field ``scal``: v(k)'s smoothing, the slack penalty, the SQP tolerance, the last cost, the
-period Tc [s] of the Euler model."""
+period Tc [s] of the Euler model, the interior answer's margin (controllers.qp.INTERIOR_MARGIN)."""
 I_OFF = 40 + 5 * 64
 """Offsets of FIELDS in F start here (I[I_OFF + i] .. I[I_OFF + i + 1])."""
 P_SIZE = 10
@@ -195,6 +203,8 @@ P_SIZE = 10
     F_R,
     F_S,
     F_US,
+    F_HCH,
+    F_GNEG,
 ) = range(len(FIELDS))
 
 
@@ -570,7 +580,12 @@ def _qp(F, I, Gm, bvec, Mm, Y0):  # noqa: ANN001, ANN201
         Gm, bvec, up, _f(F, I, F_UMAX), Mm, Y0, _f(F, I, F_YMAX), _f(F, I, F_YMIN),
         I[I_ROWS_MAX], I[I_ROWS_MIN], H, g, C, lo, hi,
     )  # fmt: skip
-    if I[I_MODE] == MODE_NPLN_EXT:  # the QP is assembled; a Python backend solves it
+    if I[I_MODE] == MODE_NPLN_EXT:  # the QP is assembled; a Python backend solves it, unless
+        I[I_QP_DONE] = 0  # its unconstrained minimiser is strictly feasible (then that is the answer)
+        if I[I_INTERIOR] != 0 and _interior(F, I, H, g, C, lo, hi):
+            I[I_QP_DONE] = 1
+            I[I_ITERS] = 0
+            return _qp_check(F, I)
         return 0
     x = _f(F, I, F_QX)
     status, iters = gi_solve(H, g, C, lo, hi, _f(F, I, F_LB), _f(F, I, F_UB), x)
@@ -578,6 +593,27 @@ def _qp(F, I, Gm, bvec, Mm, Y0):  # noqa: ANN001, ANN201
     if status != 0:
         return FAIL_QP + status
     return _qp_check(F, I)
+
+
+@njit
+def _interior(F, I, H, g, C, lo, hi):  # noqa: ANN001, ANN201
+    """The unconstrained minimiser ``-H^-1 g`` into qx (by Cholesky); whether it misses every finite bound
+    b by more than ``scal[SCAL_MARGIN] (1 + |b|)`` (then it is the QP's solution).
+
+    :meth:`controllers.qp.ProxsuiteDense._interior` in the QP's own units, by another factorisation:
+    the same point up to rounding, the same test up to the scaling of the margin.
+    """
+    nq = I[I_NQ]
+    L = _f(F, I, F_HCH).reshape((nq, nq))
+    if not cholesky(H, nq, L):
+        return False
+    rhs = _f(F, I, F_GNEG)
+    for i in range(nq):
+        rhs[i] = -g[i]
+    x = _f(F, I, F_QX)
+    chol_solve_vec(L, nq, rhs, x)
+    margin = _f(F, I, F_SCAL)[SCAL_MARGIN]
+    return strictly_inside(C, lo, hi, _f(F, I, F_LB), _f(F, I, F_UB), x, margin)
 
 
 @njit
@@ -745,7 +781,7 @@ def _npln(F, I):  # noqa: ANN001, ANN201
     b = _f(F, I, F_BVEC)
     npl_gradient(MtPsi, e, b)
     code = _qp(F, I, Gm, b, M, _f(F, I, F_Y0))
-    if code != 0 or I[I_MODE] == MODE_NPLN_EXT:
+    if code != 0 or (I[I_MODE] == MODE_NPLN_EXT and I[I_QP_DONE] == 0):
         return code
     return _npln_result(F, I)
 
@@ -1165,7 +1201,7 @@ def _eddm_step(P, T, F, I, x_in, refq, out):  # noqa: ANN001, ANN201
         code = _npla(F, I)
     elif mode == MODE_NPLN or mode == MODE_NPLN_EXT:
         code = _npln(F, I)
-        if mode == MODE_NPLN_EXT and code == 0:
+        if mode == MODE_NPLN_EXT and code == 0 and I[I_QP_DONE] == 0:
             I[I_T_OPT] = now_ns(clk) - t2
             return QP_READY
     else:
@@ -1271,6 +1307,8 @@ class FusedLayout:
             "r": nN,
             "S": 2 * nx * nv,
             "us": N * n,
+            "hch": nq * nq,
+            "gneg": nq,
         }
         offsets = [0]
         for name in FIELDS:

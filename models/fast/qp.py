@@ -110,6 +110,30 @@ def polish_system(H, g, C, l, u, lb, ub, z, K, rhs):  # noqa: ANN001, ANN201
 
 
 @njit
+def strictly_inside(C, l, u, lb, ub, x, margin):  # noqa: ANN001, ANN201
+    """Whether ``x`` satisfies every row and box bound of the QP with room to spare: each finite
+    bound b is missed by more than ``margin (1 + |b|)`` (NaN in x gives False)."""
+    n = x.shape[0]
+    for i in range(n):
+        xi = x[i]
+        if not math.isfinite(xi):
+            return False
+        if math.isfinite(lb[i]) and not xi > lb[i] + margin * (1.0 + abs(lb[i])):
+            return False
+        if math.isfinite(ub[i]) and not xi < ub[i] - margin * (1.0 + abs(ub[i])):
+            return False
+    for r in range(C.shape[0]):
+        cx = 0.0
+        for j in range(n):
+            cx += C[r, j] * x[j]
+        if math.isfinite(l[r]) and not cx > l[r] + margin * (1.0 + abs(l[r])):
+            return False
+        if math.isfinite(u[r]) and not cx < u[r] - margin * (1.0 + abs(u[r])):
+            return False
+    return True
+
+
+@njit
 def check_answer(x, H, g, C, lo, hi, lb, ub, lb_tol, ub_tol, c_tol, rows_max, rows_min, nv, N, n, out):  # noqa: ANN001, ANN201
     """The arithmetic of Layout.check_answer: 0 if the answer passes, else 1 (not finite), 2 (bounds),
     3 (constraints), 4 (worse than holding u(k-1)); ``out[0]`` the violation or objective, ``out[1]`` f0.
@@ -450,4 +474,5 @@ def warm_up() -> None:
     )
     scale(H, g, C, lb, ub, d, Hs, gs, Cs, lbs, ubs)
     polish_system(H, g, C, l, u, lb, ub, np.zeros(3), np.empty((5, 5)), np.empty(5))
+    strictly_inside(C, l, u, lb, ub, x, 1e-8)
     check_answer(x, H, g, C, l, u, lb, ub, lb, ub, np.ones(1), -1, -1, 2, 1, 2, np.empty(2))
