@@ -465,6 +465,10 @@ def _cmd_perf(a: argparse.Namespace) -> int:
         raise EddmError(f"samples: must be a whole number in [100, {PERF_MAX_SAMPLES:,}], got {a.samples}")
     if not 1 <= a.repeats <= PERF_MAX_REPEATS:
         raise EddmError(f"repeats: must be a whole number in [1, {PERF_MAX_REPEATS}], got {a.repeats}")
+    if a.grid_baseline is not None and not a.grid:
+        raise EddmError("grid-baseline: compares the paper grid's wall time; add --grid")
+    if a.grid_baseline is not None and not (Path(a.grid_baseline) / "bench" / "__init__.py").is_file():
+        raise EddmError(f"grid-baseline: {a.grid_baseline} is not a checkout of this project (no bench/__init__.py)")
     if a.peers:
         return _cmd_perf_peers(a)
     if a.what in ("plants", "all"):
@@ -486,11 +490,16 @@ def _cmd_perf(a: argparse.Namespace) -> int:
     if a.grid:
         from bench import perf_controllers
 
-        g = perf_controllers.grid_wall_time(jobs=2, repeats=a.timed_runs)
+        g = perf_controllers.grid_wall_time(jobs=2, repeats=a.timed_runs, baseline=a.grid_baseline)
         print(json.dumps(g, indent=1) if a.json else (
             f"paper grid ({g['runs']} runs, {g['jobs']} jobs): kernel python {g['python_s']:.1f} s, "
             f"compiled {g['compiled_s']:.1f} s, ratio {g['ratio']:.2f}"
         ))  # fmt: skip
+        if a.grid_baseline and not a.json:
+            print(
+                f"against {g['baseline']} (fresh interpreters, medians): {g['baseline_s']:.1f} s, "
+                f"this tree {g['current_s']:.1f} s, ratio {g['baseline_ratio']:.2f}"
+            )
     return 0
 
 
@@ -524,8 +533,10 @@ def _cmd_perf_peers(a: argparse.Namespace) -> int:
         goals += pc.arm_targets(arm_rows)
     grid = None
     if a.grid:
-        grid = pc.grid_wall_time(jobs=2, repeats=a.timed_runs)
+        grid = pc.grid_wall_time(jobs=2, repeats=a.timed_runs, baseline=a.grid_baseline)
         goals.append(pc.grid_target(grid))
+        if a.grid_baseline:
+            goals.append(pc.grid_baseline_target(grid))
     if a.json:
         out = {"peers": rows, "arms": arm_rows, "grid": grid, "targets": goals}
         print(json.dumps(out, indent=1, default=float))
@@ -709,6 +720,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--grid", action="store_true",
         help="also time the paper grid (74 runs, 2 jobs) on the python and the compiled kernels "
         "(with --peers: and check the throughput target)",
+    )
+    f.add_argument(
+        "--grid-baseline", default=None, metavar="DIR",
+        help="with --grid: also time the grid against another checkout of this project (e.g. a git "
+        "worktree of the commit to compare with), each sweep in a fresh interpreter, alternating",
     )
     f.set_defaults(func=_cmd_perf)
     v = sub.add_parser("view", help="open a .rrd recording in the Rerun viewer")

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -575,6 +576,24 @@ def grid_target(g: dict[str, Any]) -> dict:
         "theirs": "python [s]",
         "ours_us": float(g["compiled_s"]),
         "theirs_us": float(g["python_s"]),
+        "kind": "fraction",
+        "value": value,
+        "bound": GRID_TARGET,
+        "met": bool(value <= GRID_TARGET),
+    }
+
+
+def grid_baseline_target(g: dict[str, Any]) -> dict:
+    """The throughput target against another checkout (``grid_wall_time(baseline=...)``): this tree's
+    median wall time <= 1/2 of that tree's, both in fresh interpreters."""
+    value = float(g["baseline_ratio"])
+    name = Path(g["baseline"]).name
+    return {
+        "name": f"Paper grid ({g['runs']} runs, {g['jobs']} jobs) wall time <= {GRID_TARGET:g} of {name}'s",
+        "ours": "this tree [s]",
+        "theirs": f"{name} [s]",
+        "ours_us": float(g["current_s"]),
+        "theirs_us": float(g["baseline_s"]),
         "kind": "fraction",
         "value": value,
         "bound": GRID_TARGET,

@@ -287,9 +287,9 @@ def quiet_profiler() -> bool:
         return False
     current = mujoco.get_mjcb_time()
     if current is None:
-        mujoco.set_mjcb_time(clock.ctypes)
+        mujoco.set_mjcb_time(clock)
         return True
-    return current is clock.ctypes
+    return current is clock
 
 
 class EulerPlant:

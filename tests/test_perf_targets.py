@@ -85,3 +85,12 @@ def test_grid_target_and_the_table() -> None:
     assert "| 150.0 us | <= 200 us | yes |" in no_med
     npln = next(line for line in lines if "MPC-NPLn (fastest backend) median" in line)
     assert npln.endswith("| - |")
+
+
+def test_grid_baseline_target_is_this_trees_median_over_the_other_trees() -> None:
+    grid = {"runs": 74, "jobs": 2, "baseline": "/somewhere/at-217e7bd", "baseline_s": 7.0, "current_s": 3.3}
+    g = pc.grid_baseline_target(dict(grid, baseline_ratio=3.3 / 7.0))
+    assert g["met"] is True and math.isclose(g["value"], 3.3 / 7.0)
+    assert "at-217e7bd's" in g["name"] and g["ours_us"] == 3.3 and g["theirs_us"] == 7.0
+    assert pc.grid_baseline_target(dict(grid, current_s=3.6, baseline_ratio=3.6 / 7.0))["met"] is False
+    assert "| 0.471 | <= 0.500 | yes |" in pc.format_targets([g])

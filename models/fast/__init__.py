@@ -184,25 +184,38 @@ def compiled_model(robot: Any, Tc: float) -> Any:
 
 
 _NULL_CLOCK: Any = None
+_NULL_CLOCK_ENGINE: Any = None  # the JIT engine owning the clock's machine code: kept alive with it
 
 
 def null_clock() -> Any:
-    """A native ``double clock(void)`` that returns 0 (a numba ``cfunc``, made once per process and
-    cached on disk), or None without numba.
+    """A native ``double clock(void)`` that returns 0 (a ctypes function pointer), made once per
+    process, or None without numba (or where LLVM cannot make it).
 
     :class:`models.plants.MujocoPlant` installs it as MuJoCo's ``mjcb_time``: MuJoCo reads that clock
     twice around each stage of every step for its profiler (``MjData.timer``), and for a two-link
     arm those reads were about 30 % of ``mj_step`` (2.0 us against 1.4 us per step, the same state
-    to the last bit).
+    to the last bit). It is one LLVM instruction compiled by llvmlite (numba's code generator),
+    about 10 ms, without numba's own start-up (about 0.4 s, which a numba ``cfunc`` would cost
+    every process, the reference path's included).
     """
-    global _NULL_CLOCK
+    global _NULL_CLOCK, _NULL_CLOCK_ENGINE
     if _NULL_CLOCK is None and AVAILABLE:
+        import ctypes
 
-        @_numba.cfunc("float64()", cache=True)
-        def zero_clock():  # noqa: ANN202
-            return 0.0
+        try:
+            import llvmlite.binding as llvm
 
-        _NULL_CLOCK = zero_clock
+            llvm.initialize_native_target()
+            llvm.initialize_native_asmprinter()
+            module = llvm.parse_assembly("define double @zero_clock() {\n  ret double 0.0\n}\n")
+            machine = llvm.Target.from_default_triple().create_target_machine()
+            engine = llvm.create_mcjit_compiler(module, machine)
+            engine.finalize_object()
+            address = engine.get_function_address("zero_clock")
+        except Exception:  # pragma: no cover - an LLVM without a JIT for this platform
+            return None
+        _NULL_CLOCK_ENGINE = engine
+        _NULL_CLOCK = ctypes.CFUNCTYPE(ctypes.c_double)(address)
     return _NULL_CLOCK
 
 
