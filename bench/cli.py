@@ -468,7 +468,7 @@ def _cmd_perf(a: argparse.Namespace) -> int:
     if a.grid_baseline is not None and not a.grid:
         raise EddmError("grid-baseline: compares the paper grid's wall time; add --grid")
     if a.grid_baseline is not None and not (Path(a.grid_baseline) / "bench" / "__init__.py").is_file():
-        raise EddmError(f"grid-baseline: {a.grid_baseline} is not a checkout of this project (no bench/__init__.py)")
+        raise EddmError(f"grid-baseline: {a.grid_baseline} is not a checkout of this project (no bench/)")
     if a.peers:
         return _cmd_perf_peers(a)
     if a.what in ("plants", "all"):

@@ -183,7 +183,7 @@ OTHER = [
     ("perf repeats 1e6", ["perf", "--repeats", "1000000"], "repeats"),
     ("perf timed-runs 0", ["perf", "--what", "controllers", "--timed-runs", "0"], "repeats"),
     ("perf unknown what", ["perf", "--what", "x"], "what"),
-    ("perf grid-baseline without --grid", ["perf", "--what", "plants", "--grid-baseline", "."], "grid-baseline"),
+    ("perf baseline without --grid", ["perf", "--what", "plants", "--grid-baseline", "."], "grid-baseline"),
     ("figures out a file", ["figures", "--out", "afile"], "out"),
     ("figures out under a file", ["figures", "--out", "afile/sub"], "out"),
     ("figures out in /proc", ["figures", "--out", "/proc/x"], "out"),

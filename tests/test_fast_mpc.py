@@ -188,6 +188,24 @@ def test_fused_npln_answers_interior_qps_itself_and_hands_the_others_to_proxsuit
     assert MpcNPLn(MpcConfig(solver=GI)).fused.I[fm.I_INTERIOR] == 0  # its own QP solver does that anyway
 
 
+@pytest.mark.parametrize(("d", "Nu"), [(0, 1), (0, 3), (2, 3), (4, 2)])
+def test_array_inputs_equal_the_reference_inputs(d, Nu):
+    """CompiledPrediction._inputs (the arms' rollouts) gives Prediction.inputs' torques bit for bit,
+    the torque history of a delay included."""
+    ctrl = MpcNO(MpcConfig(kernel="compiled", delay=d, Nu=Nu))
+    rng = np.random.default_rng(d + Nu)
+    x = np.array([0.3, -0.2, 0.5, 0.1])
+    ref = _ref([0.5, 0.1])
+    ctrl.reset(x, np.array([20.0, -3.0]))
+    for _ in range(d + 2):  # fill the history with the controller's own torques
+        ctrl.step(x, ref)
+    prob = ctrl._last_problem
+    for _ in range(5):
+        z = rng.uniform(-5.0, 5.0, 2 * Nu)
+        want = np.array(Prediction.inputs(ctrl.prediction, prob, z))
+        np.testing.assert_array_equal(ctrl.prediction._inputs(prob, z), want)
+
+
 @pytest.mark.parametrize("d", [0, 1, 3])
 @pytest.mark.parametrize("Nu", [1, 2, 3])
 def test_condense_equals_the_reference_linearisation(d, Nu):

@@ -160,10 +160,20 @@ class CompiledPrediction(Prediction):
             else np.array(prob.committed, dtype=float).reshape(self.layout.d + 1, self.layout.n)
         )
 
+    def _inputs(self, prob: StepProblem, z: np.ndarray) -> np.ndarray:
+        """:meth:`Prediction.inputs` as an (N, n) array (a scratch buffer, consumed at once) by
+        :func:`models.fast.mpc._inputs`, the same sums in the same order: for a 7-joint arm at N = 90
+        the list of tuples cost about 40 us per rollout to build and convert."""
+        lay = self.layout
+        fm._inputs(self._hist(prob), lay.d, lay.N, lay.Nu, np.ascontiguousarray(z, float), self._us)
+        return self._us
+
     def outputs(self, prob: StepProblem, z: np.ndarray) -> np.ndarray:
         """Nonlinear prediction (11)-(12) for increments z: Y (nN,) [rad]."""
         if not self._eddm:
-            return super().outputs(prob, z)
+            lay = self.layout
+            n_var = min(lay.N, lay.d + lay.Nu - 1)  # after this the input is held: the free trajectory
+            return self.model.predict(prob.xs, self._inputs(prob, z), prob.v, n_var)
         lay = self.layout
         Y = np.empty(lay.n * lay.N)
         fm.outputs(
@@ -183,7 +193,8 @@ class CompiledPrediction(Prediction):
     def outputs_sens(self, prob: StepProblem, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Y (nN,) and its exact sensitivity J = dY/dz (nN, n Nu) along the predicted trajectory (11)."""
         if not self._eddm:
-            return super().outputs_sens(prob, z)
+            lay = self.layout
+            return self.model.rollout_sens(prob.xs, self._inputs(prob, z), prob.v, lay.d, lay.Nu)
         lay = self.layout
         Y = np.empty(lay.n * lay.N)
         J = np.empty((lay.n * lay.N, lay.nv))

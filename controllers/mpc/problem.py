@@ -208,27 +208,31 @@ class Layout:
     def qp_solve(self, up_t: np.ndarray, G: np.ndarray, b: np.ndarray, M: np.ndarray, Y0: np.ndarray):  # noqa: ANN201
         """Solve min dU'G dU - 2 b'dU (+ slack penalty) under the constraints of (23) around Y0.
 
-        Returns ``(dU (n Nu,), eps (n,) or None, QpSolution)``.
+        Returns ``(dU (n Nu,), eps (n,) or None, QpSolution)``. On the compiled path the QP's data
+        are filled by one kernel (:func:`models.fast.mpc.qp_data`: the same copies and differences).
         """
         nv = self.nv
-        H = self.Hqp
-        H[:nv, :nv] = G
-        g = self.gqp
-        g[:nv] = -b
-        lo, hi = self.lqp, self.uqp
-        np.subtract(self._umin_t, up_t, out=lo[:nv])
-        np.subtract(self.umax_t, up_t, out=hi[:nv])
-        C = self.Cqp
-        if self.soft:
-            r = nv
-            nN = self.n * self.N
-            if self.ymax_t is not None:
-                C[r : r + nN, :nv] = M
-                np.subtract(self.ymax_t, Y0, out=hi[r : r + nN])
-                r += nN
-            if self.ymin_t is not None:
-                C[r : r + nN, :nv] = M
-                np.subtract(self.ymin_t, Y0, out=lo[r : r + nN])
+        H, g, lo, hi, C = self.Hqp, self.gqp, self.lqp, self.uqp, self.Cqp
+        if self.compiled:
+            self._fm.qp_data(
+                _f64(G), _f64(b), up_t[: self.n], self._umax_j, _f64(M), _f64(Y0), self._ymax_j, self._ymin_j,
+                self._rows_max, self._rows_min, H, g, C, lo, hi,
+            )  # fmt: skip
+        else:
+            H[:nv, :nv] = G
+            g[:nv] = -b
+            np.subtract(self._umin_t, up_t, out=lo[:nv])
+            np.subtract(self.umax_t, up_t, out=hi[:nv])
+            if self.soft:
+                r = nv
+                nN = self.n * self.N
+                if self.ymax_t is not None:
+                    C[r : r + nN, :nv] = M
+                    np.subtract(self.ymax_t, Y0, out=hi[r : r + nN])
+                    r += nN
+                if self.ymin_t is not None:
+                    C[r : r + nN, :nv] = M
+                    np.subtract(self.ymin_t, Y0, out=lo[r : r + nN])
         sol = self.qp_backend().solve(H, g, C, lo, hi, self.lb, self.ub)
         x = sol.x
         self.check_answer(x, H, g, C, lo, hi)
@@ -241,25 +245,13 @@ class Layout:
     def qp_solve_npl(  # noqa: ANN201
         self, up_t: np.ndarray, G: np.ndarray, MtPsi: np.ndarray, e: np.ndarray, M: np.ndarray, Y0: np.ndarray
     ):
-        """:meth:`qp_solve` with ``b = M' Psi e``; on the compiled path its data are filled by the
-        fused EDDM step's kernels (:func:`models.fast.mpc.npl_gradient`, :func:`models.fast.mpc.qp_data`)."""
+        """:meth:`qp_solve` with ``b = M' Psi e`` (on the compiled path by the fused EDDM step's kernel
+        :func:`models.fast.mpc.npl_gradient`)."""
         if not self.compiled:
             return self.qp_solve(up_t, G, MtPsi @ e, M, Y0)
-        nv, n = self.nv, self.n
-        H, g, lo, hi, C = self.Hqp, self.gqp, self.lqp, self.uqp, self.Cqp
-        fm = self._fm
         b = self._b
-        fm.npl_gradient(MtPsi, _f64(e), b)
-        fm.qp_data(
-            G, b, up_t[:n], self._umax_j, M, _f64(Y0), self._ymax_j, self._ymin_j,
-            self._rows_max, self._rows_min, H, g, C, lo, hi,
-        )  # fmt: skip
-        sol = self.qp_backend().solve(H, g, C, lo, hi, self.lb, self.ub)
-        x = sol.x
-        self.check_answer(x, H, g, C, lo, hi)
-        if self._boxed:  # as in qp_solve
-            np.clip(x, self.lb, self.ub, out=x)
-        return x[:nv], (x[nv:] if self.soft else None), sol
+        self._fm.npl_gradient(MtPsi, _f64(e), b)
+        return self.qp_solve(up_t, G, b, M, Y0)
 
     def check_answer(
         self, x: np.ndarray, H: np.ndarray, g: np.ndarray, C: np.ndarray, lo: np.ndarray, hi: np.ndarray
