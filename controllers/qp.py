@@ -99,6 +99,37 @@ def _within(a: np.ndarray, b: np.ndarray, tol: float) -> bool:
 
 POLISH_TOL = 1e-7
 """A polished point may move at most this far from ProxQP's (in the scaled variables)."""
+ACTIVE_TOL = 1e-7
+"""A row (or box bound) is in the polish's active set when its multiplier is nonzero and ProxQP's
+point meets that bound b within ACTIVE_TOL (1 + |b|) (scaled variables; ProxQP stops at 1e-11)."""
+
+
+def tight_multipliers(
+    C: np.ndarray, l: np.ndarray, u: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.ndarray, z: np.ndarray
+) -> np.ndarray:
+    """``z`` with the multipliers of the bounds that ``x`` does not meet (ACTIVE_TOL) set to zero.
+
+    ProxQP leaves small nonzero multipliers on rows that are not active at its answer. Taken into
+    the polish's active set they pinned the polished point to a bound it does not touch, the polish
+    was refused, and ProxQP's raw answer went on, with its alignment-dependent rounding: the same
+    run gave ISEs differing by 1e-12 from one process to the next (in 31 of 665 rows of the arms'
+    robustness cut, with status flips in diverging runs).
+    """
+    n, n_in = len(x), len(l)
+    act = np.flatnonzero(z[: n_in + n])
+    if act.size == 0:
+        return z
+    zt = z.copy()
+    Cx = C @ x if n_in else np.empty(0)
+    for i in act.tolist():
+        if i < n_in:
+            r, b = Cx[i], (u[i] if z[i] > 0 else l[i])
+        else:
+            j = i - n_in
+            r, b = x[j], (ub[j] if z[i] > 0 else lb[j])
+        if not abs(r - b) <= ACTIVE_TOL * (1.0 + abs(b)):
+            zt[i] = 0.0
+    return zt
 INTERIOR_MARGIN = 1e-8
 """ProxsuiteDense's compiled path takes the unconstrained minimiser as the answer, without calling
 ProxQP, when it misses every finite bound b by more than INTERIOR_MARGIN (1 + |b|) (scaled variables)."""
@@ -125,8 +156,10 @@ def polish(
     ``z`` (general rows first, then the box, as ProxQP orders them; z > 0 at an upper, z < 0 at a
     lower bound) gives a point that depends only on the problem and that set: runs are then
     bit-for-bit repeatable. The polished point is kept only if it stays within POLISH_TOL of ``x``.
-    Rows whose multiplier points at an infinite bound are left out of the set.
+    Rows whose multiplier points at an infinite bound, or at a bound that ``x`` does not meet
+    (:func:`tight_multipliers`), are left out of the set.
     """
+    z = tight_multipliers(C, l, u, lb, ub, x, z)
     n, n_in = len(x), len(l)
     act = np.flatnonzero(z[: n_in + n])
     if act.size == 0:
@@ -218,6 +251,7 @@ class ProxsuiteDense:
             self._K = np.empty((2 * n + n_in, 2 * n + n_in))
             self._rhs = np.empty(2 * n + n_in)
             self._z0 = np.zeros(n_in + n)  # no active constraint: the polish system is H y = -g
+            self._zt = np.empty(n_in + n)  # the multipliers of the bounds ProxQP's answer meets
         self.n, self.n_in = n, n_in
         self._eps_abs, self._max_iter = eps_abs, max_iter
         self._solved = proxqp.QPSolverOutput.PROXQP_SOLVED
@@ -252,7 +286,9 @@ class ProxsuiteDense:
 
     def _polish(self, H, g, C, l, u, lb, ub, x, z):  # noqa: ANN001, ANN202
         """:func:`polish` with the KKT system built by a kernel (the same numbers: numpy does the solve)."""
-        m = self._fq.polish_system(H, g, C, l, u, lb, ub, z, self._K, self._rhs)
+        zt = self._zt
+        self._fq.tight_multipliers(C, l, u, lb, ub, x, z, ACTIVE_TOL, zt)
+        m = self._fq.polish_system(H, g, C, l, u, lb, ub, zt, self._K, self._rhs)
         if m < 0:
             return x
         try:

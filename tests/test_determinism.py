@@ -25,3 +25,30 @@ def test_same_numbers_in_fresh_processes():
         for _ in range(4)
     }
     assert len(outs) == 1, outs
+
+
+ARM_SCRIPT = """
+from bench.study.loop import replay
+from bench.study.spec import load_study
+result, _ = replay(load_study("studies/arms_robustness.toml"), "ea5830eb2a98/delay/0")
+print(result.x.tobytes().hex()[-64:], repr(result.metrics["ise"]))
+"""
+
+
+def test_a_panda_run_with_spurious_multipliers_is_the_same_in_fresh_processes(menagerie):
+    """The Panda's MPC-NPLn under an unmodelled plant delay (a robustness-study sample): ProxQP leaves
+    small multipliers on rows that are not active in most of its QPs. Before the polish dropped them
+    (controllers.qp.tight_multipliers), the polish was refused in about 170 of 191 QPs, ProxQP's raw
+    answers went on, and three processes gave three ISEs (1e-12 apart)."""
+    import os
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, MENAGERIE_ROOT=str(menagerie))
+    outs = {
+        subprocess.run(
+            [sys.executable, "-c", ARM_SCRIPT], capture_output=True, text=True, check=True, cwd=root, env=env
+        ).stdout
+        for _ in range(3)
+    }
+    assert len(outs) == 1, outs

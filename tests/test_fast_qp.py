@@ -198,3 +198,27 @@ def test_mpc_no_keeps_proxqp_on_every_qp_and_the_npls_may_skip_it():
     assert MpcNO(MpcConfig()).layout.qp_backend()._try_interior is False
     assert MpcNPLn(MpcConfig()).layout.qp_backend()._try_interior is True
     assert MpcNPLn(MpcConfig(kernel="python")).layout.qp_backend()._try_interior is False
+
+
+def test_the_polish_drops_multipliers_of_bounds_the_answer_does_not_meet():
+    """A multiplier on a row that ProxQP's answer does not touch no longer pins the polished point to that
+    row's bound: the polish gives the exact solution on the true active set, on both paths."""
+    from controllers.qp import ACTIVE_TOL, tight_multipliers
+
+    H = np.array([[2.0, 0.0], [0.0, 2.0]])
+    g = np.array([-2.0, -8.0])  # unconstrained minimum (1, 4)
+    C = np.array([[0.0, 1.0], [1.0, 0.0]])
+    lo, hi = np.array([-np.inf, -np.inf]), np.array([3.0, 5.0])  # row 0 active (y <= 3), row 1 not
+    lb, ub = np.full(2, -np.inf), np.full(2, np.inf)
+    exact = np.array([1.0, 3.0])
+    x = exact + 1e-12  # ProxQP's answer, to its tolerance
+    z = np.array([2.0, 1e-13, 0.0, 0.0])  # a spurious multiplier on row 1
+    zt = tight_multipliers(C, lo, hi, lb, ub, x, z)
+    assert zt[0] == 2.0 and zt[1] == 0.0 and z[1] == 1e-13
+    np.testing.assert_allclose(polish(H, g, C, lo, hi, lb, ub, x, z), exact, rtol=0, atol=1e-15)
+    comp = make_backend("proxsuite", 2, 2, compiled=True)
+    ref = polish(H, g, C, lo, hi, lb, ub, x, z)
+    np.testing.assert_array_equal(comp._polish(H, g, C, lo, hi, lb, ub, x, z), ref)
+    out = np.empty(4)
+    fq.tight_multipliers(C, lo, hi, lb, ub, x, z, ACTIVE_TOL, out)
+    np.testing.assert_array_equal(out, zt)

@@ -59,6 +59,30 @@ def scale(H, g, C, lb, ub, d, Hs, gs, Cs, lbs, ubs):  # noqa: ANN001, ANN201
 
 
 @njit
+def tight_multipliers(C, l, u, lb, ub, x, z, tol, zt):  # noqa: ANN001, ANN201
+    """controllers.qp.tight_multipliers into ``zt``: ``z`` with the multipliers of the bounds b that ``x``
+    misses by more than ``tol (1 + |b|)`` set to zero (rows first, then the box, as ProxQP orders them)."""
+    n = x.shape[0]
+    n_in = l.shape[0]
+    for i in range(zt.shape[0]):
+        zt[i] = z[i]
+    for i in range(n_in):
+        if z[i] != 0.0:
+            b = u[i] if z[i] > 0.0 else l[i]
+            cx = 0.0
+            for j in range(n):
+                cx += C[i, j] * x[j]
+            if not abs(cx - b) <= tol * (1.0 + abs(b)):
+                zt[i] = 0.0
+    for j in range(n):
+        zj = z[n_in + j]
+        if zj != 0.0:
+            b = ub[j] if zj > 0.0 else lb[j]
+            if not abs(x[j] - b) <= tol * (1.0 + abs(b)):
+                zt[n_in + j] = 0.0
+
+
+@njit
 def polish_system(H, g, C, l, u, lb, ub, z, K, rhs):  # noqa: ANN001, ANN201
     """The KKT system of controllers.qp.polish on the active set read off ``z``, into ``K`` and ``rhs``.
 
@@ -474,5 +498,6 @@ def warm_up() -> None:
     )
     scale(H, g, C, lb, ub, d, Hs, gs, Cs, lbs, ubs)
     polish_system(H, g, C, l, u, lb, ub, np.zeros(3), np.empty((5, 5)), np.empty(5))
+    tight_multipliers(C, l, u, lb, ub, x, np.zeros(3), 1e-7, np.empty(3))
     strictly_inside(C, l, u, lb, ub, x, 1e-8)
     check_answer(x, H, g, C, l, u, lb, ub, lb, ub, np.ones(1), -1, -1, 2, 1, 2, np.empty(2))
