@@ -99,9 +99,34 @@ def _within(a: np.ndarray, b: np.ndarray, tol: float) -> bool:
 
 POLISH_TOL = 1e-7
 """A polished point may move at most this far from ProxQP's (in the scaled variables)."""
+FEASIBLE_TOL = 1e-9
+"""With no active bound, the polished point is the exact unconstrained minimiser; it is kept even
+when it lies more than POLISH_TOL from ProxQP's answer if it meets every bound b within
+FEASIBLE_TOL (1 + |b|): on an ill-conditioned Hessian (the Kinova Gen3's, cond(M) 6e3) ProxQP's
+stopping test leaves its answer 1e-7 to 1e-6 from the optimum, and refusing the exact point passed
+that alignment-dependent answer on (190 of one Gen3 MPC-NO run's 1274 QPs)."""
 ACTIVE_TOL = 1e-7
 """A row (or box bound) is in the polish's active set when its multiplier is nonzero and ProxQP's
 point meets that bound b within ACTIVE_TOL (1 + |b|) (scaled variables; ProxQP stops at 1e-11)."""
+
+
+def _feasible(  # noqa: E741 - l, u: the rows' bounds, as everywhere here
+    C: np.ndarray, l: np.ndarray, u: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.ndarray
+) -> bool:
+    """Whether ``x`` meets every finite bound b of the QP within FEASIBLE_TOL (1 + |b|) (NaN: False)."""
+    if not np.isfinite(x).all():
+        return False
+    tol_b = FEASIBLE_TOL * (1.0 + np.abs(np.concatenate([lb, ub, l, u])))
+    n, n_in = len(lb), len(l)
+    Cx = C @ x if n_in else np.empty(0)
+    lo = np.concatenate([x, Cx]) - np.concatenate([lb, l])
+    hi = np.concatenate([ub, u]) - np.concatenate([x, Cx])
+    tl = np.concatenate([tol_b[:n], tol_b[2 * n : 2 * n + n_in]])
+    th = np.concatenate([tol_b[n : 2 * n], tol_b[2 * n + n_in :]])
+    with np.errstate(invalid="ignore"):  # inf - inf where a bound is infinite: no constraint
+        ok_lo = (lo >= -tl) | np.isinf(np.concatenate([lb, l]))
+        ok_hi = (hi >= -th) | np.isinf(np.concatenate([ub, u]))
+    return bool(ok_lo.all() and ok_hi.all())
 
 
 def tight_multipliers(
@@ -167,6 +192,8 @@ def polish(
             xp = np.linalg.solve(H, -g)
         except np.linalg.LinAlgError:
             return x
+        if not np.abs(xp - x).max() <= POLISH_TOL and _feasible(C, l, u, lb, ub, xp):
+            return xp  # the exact unconstrained minimiser, and feasible: the solution (see FEASIBLE_TOL)
     else:
         rows_c = act[act < n_in]
         rows_b = act[act >= n_in] - n_in
@@ -295,7 +322,12 @@ class ProxsuiteDense:
             xp = _lapack_solve(self._K[:m, :m], self._rhs[:m])[: len(x)]
         except np.linalg.LinAlgError:
             return x
-        return xp if _within(xp, x, POLISH_TOL) else x
+        if _within(xp, x, POLISH_TOL):
+            return xp
+        # no active bound: the exact unconstrained minimiser, kept if feasible (FEASIBLE_TOL)
+        if m == self.n and self._fq.strictly_inside(C, l, u, lb, ub, xp, -FEASIBLE_TOL):
+            return xp
+        return x
 
     def _interior(self, H, g, C, l, u, lb, ub):  # noqa: ANN001, ANN202
         """The unconstrained minimiser ``-H^-1 g`` of the scaled problem if it lies strictly inside every

@@ -222,3 +222,26 @@ def test_the_polish_drops_multipliers_of_bounds_the_answer_does_not_meet():
     out = np.empty(4)
     fq.tight_multipliers(C, lo, hi, lb, ub, x, z, ACTIVE_TOL, out)
     np.testing.assert_array_equal(out, zt)
+
+
+def test_a_feasible_unconstrained_minimiser_is_kept_however_far_proxqps_answer_is():
+    """With no active bound the polished point is the exact unconstrained minimiser: kept when it is
+    feasible even if ProxQP's answer (ill-conditioned H) is more than POLISH_TOL from it, on both paths;
+    an infeasible one is not."""
+    from controllers.qp import POLISH_TOL
+
+    H = np.array([[1.0, 0.999999], [0.999999, 1.0]])  # unit diagonal (scaled), cond 2e6
+    g = np.array([-1.0, -0.5])
+    exact = np.linalg.solve(H, -g)
+    C = np.eye(2)
+    lb, ub = np.full(2, -np.inf), np.full(2, np.inf)
+    z = np.zeros(4)
+    x = exact + 5.0 * POLISH_TOL  # an answer within ProxQP's dual tolerance, far in x
+    comp = make_backend("proxsuite", 2, 2, compiled=True)
+    for lo, hi, kept in (
+        (exact - 1.0, exact + 1.0, True),  # loose rows: the exact point is feasible
+        (exact - 1.0, exact - 1e-3, False),  # a row the exact point violates: ProxQP's answer stays
+    ):
+        ref = polish(H, g, C, lo, hi, lb, ub, x, z)
+        np.testing.assert_array_equal(comp._polish(H, g, C, lo, hi, lb, ub, x, z), ref)
+        np.testing.assert_array_equal(ref, exact if kept else x)

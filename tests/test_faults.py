@@ -48,6 +48,15 @@ def _broken_solve(original, fault):
     return solve
 
 
+def _every_qp_to_the_backend(monkeypatch):  # noqa: ANN001, ANN202
+    """Send every QP to the backend: the compiled MPC-NPLn answers QPs whose unconstrained minimiser is
+    strictly feasible itself (ProxsuiteDense._interior, the fused kernel), which a broken backend's
+    fault would never reach."""
+    from controllers.mpc.controller import MpcController
+
+    monkeypatch.setattr(MpcController, "interior_qp", False)
+
+
 def _assert_torques_sane(result):
     u_max = result.spec.scenario.robot_obj.u_max
     assert np.all(np.isfinite(result.u)) and np.all(np.abs(result.u) <= u_max + 1e-9)
@@ -58,6 +67,7 @@ def _assert_torques_sane(result):
 def test_broken_qp_is_degraded_with_fallbacks_counted(monkeypatch, algo, fault):
     """A proxsuite QP raising, answering NaN, 1e9 or -50x its optimum: degraded, each bad answer counted."""
     monkeypatch.setattr(qp.ProxsuiteDense, "solve", _broken_solve(qp.ProxsuiteDense.solve, fault))
+    _every_qp_to_the_backend(monkeypatch)
     result = run(RunSpec.make(algo, Scenario(dist="Cf+Zu")))
     n = result.metrics["samples"]
     assert result.status == "degraded", (result.status, result.reason)
@@ -66,6 +76,18 @@ def test_broken_qp_is_degraded_with_fallbacks_counted(monkeypatch, algo, fault):
     assert result.metrics["fallbacks"] >= n - 1
     assert sum(d.degraded for d in result.diagnostics) == result.metrics["fallbacks"]
     assert n == result.spec.scenario.n_samples  # the loop ran to the end
+    _assert_torques_sane(result)
+
+
+def test_a_broken_backend_meets_only_the_qps_with_an_active_limit(monkeypatch):
+    """With the interior answers on (the default), the compiled MPC-NPLn still validates and counts every
+    QP the broken backend answers: a step reference saturates the torque in some samples only."""
+    monkeypatch.setattr(qp.ProxsuiteDense, "solve", _broken_solve(qp.ProxsuiteDense.solve, "nan"))
+    result = run(RunSpec.make("mpc-npln", Scenario(ref="step", dist="Cf")))
+    fallbacks, n = result.metrics["fallbacks"], result.metrics["samples"]
+    assert result.status == "degraded" and FAULTS["nan"] in result.reason
+    assert 0 < fallbacks < n
+    assert sum(d.iterations == 0 and not d.degraded for d in result.diagnostics) == n - fallbacks
     _assert_torques_sane(result)
 
 
@@ -84,6 +106,7 @@ def test_broken_qpsolvers_backend_is_degraded(monkeypatch, fault):
 def test_degraded_run_exits_0_and_says_so(monkeypatch, capsys):
     """`bench run` of a degraded run exits 0 and reports the status and the fallback count."""
     monkeypatch.setattr(qp.ProxsuiteDense, "solve", _broken_solve(qp.ProxsuiteDense.solve, "raise"))
+    _every_qp_to_the_backend(monkeypatch)
     assert main(["run", "--algo", "mpc-npln", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["status"] == "degraded" and doc["fallbacks"] == 500 and "injected" in doc["reason"]
