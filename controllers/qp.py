@@ -116,17 +116,10 @@ def _feasible(  # noqa: E741 - l, u: the rows' bounds, as everywhere here
     """Whether ``x`` meets every finite bound b of the QP within FEASIBLE_TOL (1 + |b|) (NaN: False)."""
     if not np.isfinite(x).all():
         return False
-    tol_b = FEASIBLE_TOL * (1.0 + np.abs(np.concatenate([lb, ub, l, u])))
-    n, n_in = len(lb), len(l)
-    Cx = C @ x if n_in else np.empty(0)
-    lo = np.concatenate([x, Cx]) - np.concatenate([lb, l])
-    hi = np.concatenate([ub, u]) - np.concatenate([x, Cx])
-    tl = np.concatenate([tol_b[:n], tol_b[2 * n : 2 * n + n_in]])
-    th = np.concatenate([tol_b[n : 2 * n], tol_b[2 * n + n_in :]])
-    with np.errstate(invalid="ignore"):  # inf - inf where a bound is infinite: no constraint
-        ok_lo = (lo >= -tl) | np.isinf(np.concatenate([lb, l]))
-        ok_hi = (hi >= -th) | np.isinf(np.concatenate([ub, u]))
-    return bool(ok_lo.all() and ok_hi.all())
+    v = np.concatenate([x, C @ x if len(l) else np.empty(0)])
+    lo, hi = np.concatenate([lb, l]), np.concatenate([ub, u])  # infinite bounds pass every test
+    above = np.all(v >= lo - FEASIBLE_TOL * (1.0 + np.abs(lo)))
+    return bool(above and np.all(v <= hi + FEASIBLE_TOL * (1.0 + np.abs(hi))))
 
 
 def tight_multipliers(
