@@ -566,39 +566,32 @@ def arm_targets(rows: list[dict]) -> list[dict]:
     return out
 
 
-def grid_target(g: dict[str, Any]) -> dict:
-    """The throughput target from :func:`grid_wall_time`: compiled wall time <= 1/2 of the python path's."""
-    value = float(g["compiled_s"]) / float(g["python_s"])
+def _grid_row(g: dict[str, Any], than: str, ours: str, theirs: str, ours_s: float, theirs_s: float) -> dict:
+    """A throughput target row: ``ours_s / theirs_s`` [s] <= GRID_TARGET."""
+    value = float(ours_s) / float(theirs_s)
     return {
-        "name": f"Paper grid ({g['runs']} runs, {g['jobs']} jobs) wall time "
-        f"<= {GRID_TARGET:g} of the reference path's",
-        "ours": "compiled [s]",
-        "theirs": "python [s]",
-        "ours_us": float(g["compiled_s"]),
-        "theirs_us": float(g["python_s"]),
+        "name": f"Paper grid ({g['runs']} runs, {g['jobs']} jobs) wall time <= {GRID_TARGET:g} of {than}",
+        "ours": ours,
+        "theirs": theirs,
+        "ours_us": float(ours_s),
+        "theirs_us": float(theirs_s),
         "kind": "fraction",
         "value": value,
         "bound": GRID_TARGET,
         "met": bool(value <= GRID_TARGET),
     }
+
+
+def grid_target(g: dict[str, Any]) -> dict:
+    """The throughput target from :func:`grid_wall_time`: compiled wall time <= 1/2 of the python path's."""
+    return _grid_row(g, "the reference path's", "compiled [s]", "python [s]", g["compiled_s"], g["python_s"])
 
 
 def grid_baseline_target(g: dict[str, Any]) -> dict:
     """The throughput target against another checkout (``grid_wall_time(baseline=...)``): this tree's
     median wall time <= 1/2 of that tree's, both in fresh interpreters."""
-    value = float(g["baseline_ratio"])
     name = Path(g["baseline"]).name
-    return {
-        "name": f"Paper grid ({g['runs']} runs, {g['jobs']} jobs) wall time <= {GRID_TARGET:g} of {name}'s",
-        "ours": "this tree [s]",
-        "theirs": f"{name} [s]",
-        "ours_us": float(g["current_s"]),
-        "theirs_us": float(g["baseline_s"]),
-        "kind": "fraction",
-        "value": value,
-        "bound": GRID_TARGET,
-        "met": bool(value <= GRID_TARGET),
-    }
+    return _grid_row(g, f"{name}'s", "this tree [s]", f"{name} [s]", g["current_s"], g["baseline_s"])
 
 
 def format_targets(items: list[dict]) -> str:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.errors import ConfigError
+from models.validation import all_finite
 
 PROXSUITE = "proxsuite"
 """The name of the built-in proxsuite dense backend (distinct from qpsolvers' 'proxqp')."""
@@ -85,11 +86,6 @@ try:  # numpy's own gufunc behind np.linalg.solve for a vector right-hand side
     _SOLVE1 = _umath_linalg.solve1
 except (ImportError, AttributeError):  # pragma: no cover
     _SOLVE1 = None
-
-
-def _finite(a: np.ndarray) -> bool:
-    """``np.isfinite(a).all()`` for a short vector, without numpy's reductions (about 1 us less)."""
-    return all(map(math.isfinite, a.tolist()))
 
 
 def _within(a: np.ndarray, b: np.ndarray, tol: float) -> bool:
@@ -185,8 +181,6 @@ def polish(
             xp = np.linalg.solve(H, -g)
         except np.linalg.LinAlgError:
             return x
-        if not np.abs(xp - x).max() <= POLISH_TOL and _feasible(C, l, u, lb, ub, xp):
-            return xp  # the exact unconstrained minimiser, and feasible: the solution (see FEASIBLE_TOL)
     else:
         rows_c = act[act < n_in]
         rows_b = act[act >= n_in] - n_in
@@ -213,7 +207,10 @@ def polish(
             return x
     # ProxQP's x is feasible to its tolerance, so a point this close to it is feasible to about
     # POLISH_TOL times the row norms of C; NaN compares False, so a non-finite xp is refused too.
-    return xp if np.abs(xp - x).max() <= POLISH_TOL else x
+    # With no active bound xp is the exact unconstrained minimiser: the solution if feasible (FEASIBLE_TOL).
+    if np.abs(xp - x).max() <= POLISH_TOL or (act.size == 0 and _feasible(C, l, u, lb, ub, xp)):
+        return xp
+    return x
 
 
 class QpSolveError(RuntimeError):
@@ -381,7 +378,7 @@ class ProxsuiteDense:
             xs = self._interior(Hs, gs, Cs, l, u, lbs, ubs) if self._try_interior else None
             if xs is not None:
                 x = xs * d
-                if _finite(x):
+                if all_finite(x):
                     return QpSolution(x, INTERIOR, 0)
         qp = self._qp
         if self._initialised:
@@ -402,7 +399,7 @@ class ProxsuiteDense:
             else:
                 xs = self._polish(Hs, gs, Cs, l, u, lbs, ubs, qp.results.x, qp.results.z)
             x = xs * d
-            if _finite(x):
+            if all_finite(x):
                 return QpSolution(x, status.name, int(info.iter))
         self.reset()  # a failed solve must not seed the next warm start
         first = f"proxsuite {status.name}"

@@ -19,6 +19,7 @@ from models.eddm.mjcf import build_model
 from models.eddm.params import NOMINAL, LumpedParams, with_payload
 from models.errors import ConfigError, EddmError
 from models.robot import RobotModel
+from models.validation import all_finite
 
 TP_DEFAULT = 1e-4  # [s]
 """The paper's simulation step Tp [s]."""
@@ -94,15 +95,6 @@ def _check_n(n_substeps: int) -> int:
     if isinstance(n_substeps, bool) or int(n_substeps) != n_substeps or n_substeps < 1:
         raise ConfigError(f"n_substeps: must be an integer >= 1, got {n_substeps!r}")
     return int(n_substeps)
-
-
-def all_finite(a: np.ndarray) -> bool:
-    """Whether every entry of the small float array ``a`` is finite.
-
-    The same answer as ``np.isfinite(a).all()``, several times faster for the few entries of a
-    joint vector (numpy's reductions cost about a microsecond each, called every sample).
-    """
-    return all(map(math.isfinite, a.ravel().tolist()))
 
 
 def _torques(

@@ -118,3 +118,12 @@ def check_per_joint_fields(config: Any, n: int, robot: str = "this arm") -> None
                 raise ConfigError(
                     f"{f.name}: needs 1 or {n} values (one per joint of {robot}), got {len(value)}: {value!r}"
                 )
+
+
+def all_finite(a: np.ndarray) -> bool:
+    """Whether every entry of the small float array ``a`` is finite.
+
+    The same answer as ``np.isfinite(a).all()``, several times faster for the few entries of a
+    joint vector (numpy's reductions cost about a microsecond each, called every sample).
+    """
+    return all(map(math.isfinite, a.ravel().tolist()))

@@ -502,13 +502,19 @@ class CompiledChainModel(EulerModel):
         return Y, J
 
 
-def warm_up() -> None:
-    """Compile (or load) this module's kernels for float64 arrays (a one-joint chain)."""
+def unit_chain() -> np.ndarray:
+    """The constants of a one-joint chain (a unit mass and inertia, gravity along -z): the warm-ups' arm."""
     K = np.zeros(STRIDE + 3)
     K[K_ROT], K[K_ROT + 4], K[K_ROT + 8] = 1.0, 1.0, 1.0
     K[K_MASS] = 1.0
     K[K_INERTIA], K[K_INERTIA + 3], K[K_INERTIA + 5] = 1.0, 1.0, 1.0
     K[STRIDE + 2] = -9.81
+    return K
+
+
+def warm_up() -> None:
+    """Compile (or load) this module's kernels for float64 arrays (a one-joint chain)."""
+    K = unit_chain()
     x, u, v = np.zeros(2), np.zeros(1), np.zeros(2)
     step(K, 1, 0.001, x, u, v, np.empty(2))
     free_trajectory(K, 1, 0.001, x, u, v, 2, np.empty((2, 1)))

@@ -466,13 +466,9 @@ def rollout_sens(K, n, T, x, us, v, d, Nu, Y, J):  # noqa: ANN001, ANN201
 
 def warm_up() -> None:
     """Compile (or load) this module's kernels for float64 arrays (a one-joint chain)."""
-    from models.fast.chain import K_INERTIA, K_MASS, K_ROT
+    from models.fast.chain import unit_chain
 
-    K = np.zeros(STRIDE + 3)
-    K[K_ROT], K[K_ROT + 4], K[K_ROT + 8] = 1.0, 1.0, 1.0
-    K[K_MASS] = 1.0
-    K[K_INERTIA], K[K_INERTIA + 3], K[K_INERTIA + 5] = 1.0, 1.0, 1.0
-    K[STRIDE + 2] = -9.81
+    K = unit_chain()
     x, u, v = np.zeros(2), np.zeros(1), np.zeros(2)
     m1 = np.empty((1, 1))
     accel_derivatives(K, 1, x[:1], x[1:], u, np.empty(1), m1, m1.copy(), m1.copy())
