@@ -143,7 +143,7 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--y-min", default=None, help="MPC soft output lower limits [rad], y1,y2")
     p.add_argument("--y-max", default=None, help="MPC soft output upper limits [rad], y1,y2")
     p.add_argument(
-        "--solver", default=None, help="MPC-NPLn QP solver: proxsuite (default) or a qpsolvers name"
+        "--solver", default=None, help="MPC-NO / MPC-NPLn QP solver: goldfarb-idnani (default), proxsuite, daqp or a qpsolvers name"
     )
     p.add_argument(
         "--no-disturbance-model", action="store_true", help="MPC without the state disturbance v(k)"
@@ -441,18 +441,35 @@ def _cmd_golden(a: argparse.Namespace) -> int:
             print(f"not updating {golden.GOLDEN_PATH}: {len(problems)} problems in {' '.join(a.results)}:")
             print("\n".join(problems))
             return 1
-        golden.write(entries)
-        print(f"wrote {len(entries)} runs to {golden.GOLDEN_PATH}")
+        others = {}
+        for name, env in golden.ENVIRONMENTS:
+            shown = " ".join(f"{k}={v}" for k, v in env.items())
+            print(f"measuring the spread: the grid again under {shown} ...", flush=True)
+            others[name] = golden.rerun_in(env, jobs=a.jobs)
+        entries, flips = golden.with_tolerances(entries, others)
+        if flips:
+            print(f"not updating {golden.GOLDEN_PATH}: {len(flips)} verdicts depend on the numeric environment:")
+            print("\n".join(flips))
+            return 1
+        golden.write(entries, environments=tuple(name for name, _ in golden.ENVIRONMENTS))
+        loose = sorted((e["rtol"], k) for k, e in entries.items() if e["rtol"] > golden.RTOL)
+        print(f"wrote {len(entries)} runs to {golden.GOLDEN_PATH}; {len(loose)} need more than {golden.RTOL:g}"
+              + (f" (at most {loose[-1][0]:g}: {loose[-1][1]})" if loose else ""))  # fmt: skip
         return 0
     lines = golden.check(entries, problems)
     if lines:
         print(
             f"golden check failed: {len(lines)} problems against {golden.GOLDEN_PATH.name} "
-            f"(every run once, ISE to {golden.RTOL:g} relative):"
+            "(every run once, each ISE to its stored tolerance):"
         )
         print("\n".join(lines))
         return 1
-    print(f"all {len(entries)} ISE values equal the golden file to {golden.RTOL:g} relative")
+    golden_entries = golden.read()
+    worst = max((golden.tolerance(e) for e in golden_entries.values()), default=golden.RTOL)
+    print(
+        f"all {len(entries)} ISE values equal the golden file to their stored tolerances "
+        f"({golden.RTOL:g} to {worst:g} relative)"
+    )
     return 0
 
 
@@ -674,13 +691,20 @@ def build_parser() -> argparse.ArgumentParser:
         "golden",
         help="check (default) or --update the golden ISE file of the paper grid",
         description="Compare our ISE of every run of the paper grid (both plants) with "
-        "tests/golden/paper_ise.json: every run must be there exactly once, with its ISE to RTOL relative.",
+        "tests/golden/paper_ise.json: every run must be there exactly once, with its ISE within the relative "
+        "tolerance stored with it. --update reruns the grid under the numeric environments of "
+        "bench.paper.golden.ENVIRONMENTS (other BLAS kernels, numba's generic CPU, libm without FMA) and "
+        "stores each run's tolerance: max(1e-9, 10 x the spread seen).",
         epilog="exit codes:\n  0  every run equals the golden file\n  1  a run moved, is missing, "
         "duplicated or unparsable, or a claim changed its verdict\n  2  bad input: the --results folder "
         "or its runs.csv cannot be read",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    g.add_argument("--update", action="store_true", help="rewrite tests/golden/paper_ise.json")
+    g.add_argument(
+        "--update",
+        action="store_true",
+        help="rewrite tests/golden/paper_ise.json, with tolerances measured under other numeric environments",
+    )
     g.add_argument(
         "--results",
         nargs="+",

@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests import reference_mpc
+
 pytest.importorskip("numba")
 
 from controllers.base import Diagnostics, Reference, StepResult  # noqa: E402
@@ -25,6 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 TC = 0.005  # [s]
 U_MAX = np.array(NOMINAL.u_max)  # [N m]
 GI = "goldfarb-idnani"
+PROXSUITE = "proxsuite"
 
 
 def _ref(q, N: int = 18) -> Reference:
@@ -55,9 +58,9 @@ CONFIGS = [
     (MpcNPLn, {"solver": GI}),
     (MpcNPLn, {"solver": GI, "delay": 1, "du_max": (30.0, 3.0)}),
     (MpcNPLn, {"solver": GI, "y_max": (1.6, 1.6), "y_min": (-1.6, -1.6)}),
-    (MpcNPLn, {}),
+    (MpcNPLn, {"solver": PROXSUITE}),
     (MpcNPLn, {"solver": "daqp", "Nu": 3}),
-    (MpcNO, {"tol": 1e-12}),
+    (MpcNO, {"solver": PROXSUITE, "tol": 1e-12}),
 ]
 
 
@@ -87,24 +90,37 @@ def test_one_step_equals_the_reference_path(cls, cfg):
 
 @pytest.mark.parametrize("cfg", [{}, {"delay": 1, "du_max": (30.0, 3.0)}, {"y_max": (1.6, 1.6)}])
 def test_fused_mpc_no_reaches_the_reference_optimum(cfg):
-    """The fused SQP (compiled QP) and the Python SQP on the same QP solver reach the same optimum of (7).
+    """The fused SQP (compiled QP) and the Python SQP on the same QP solver both reach an optimum of (7),
+    judged by the plain statement of the problem in tests/reference_mpc.py: the cost each reports is
+    (7) at its plan, the two costs agree, and each plan's KKT residual is within what the SQP's stopping
+    rule leaves (a step of tol (1 + max u_max) N m times the curvature, 10x).
 
-    MPC-NO's cost is flat at its optimum: its line search compares merits that differ by rounding,
-    so two exact implementations stop at points up to ~1e-6 N m apart with costs equal to 1e-8
-    (test_closed_loop_equals_the_reference_path checks the default, proxsuite path bit for bit; the
-    pieces, rollouts, sensitivities and QP, are checked to 1e-12 in test_fast_eddm and test_fast_qp).
+    MPC-NO's cost is flat at its optimum (smallest curvature ~1e-8 of the largest), so two exact
+    implementations that round differently stop at plans up to ~2e-6 N m apart: plans are not compared.
     """
+    model = EddmModel(NOMINAL, TC)
+
+    def step(x, u):
+        return model.step(*x, *u)
+
+    tol = 1e-10
+    tol_u = tol * (1.0 + U_MAX.max())  # [N m], MpcNO's stopping rule
     for x, u_prev, target in _instances(12, 24):
         ref = _ref(target)
         outs = []
-        for ctrl in _pair(MpcNO, solver=GI, tol=1e-10, **cfg):
+        for ctrl in _pair(MpcNO, solver=GI, tol=tol, **cfg):
             ctrl.reset(x, u_prev)
             ctrl.step(x, ref)
-            outs.append(ctrl.step(x + 1e-4, ref))
+            res = ctrl.step(x + 1e-4, ref)
+            p = reference_mpc.problem_of(ctrl, step)
+            z = ctrl.last_plan
+            assert res.diagnostics.cost == pytest.approx(reference_mpc.cost(p, z), rel=1e-12, abs=1e-16)
+            bound = 10.0 * reference_mpc.hessian_norm(p, z) * tol_u + 1e-9  # 1e-9: the difference quotient
+            assert reference_mpc.kkt_residual(p, z) <= bound
+            outs.append(res)
         a, b = outs
         assert b.diagnostics.status == a.diagnostics.status
         assert b.diagnostics.cost == pytest.approx(a.diagnostics.cost, rel=1e-8, abs=1e-15)
-        np.testing.assert_allclose(b.u, a.u, rtol=0, atol=2e-6)
         assert b.diagnostics.active == a.diagnostics.active
 
 
@@ -147,9 +163,9 @@ def _closed_loop(ctrl, samples: int = 150):
     [
         (MpcNPLa, {}),
         (MpcNPLa, {"nrlin": 10}),
-        (MpcNPLn, {}),
+        (MpcNPLn, {"solver": PROXSUITE}),
         (MpcNPLn, {"solver": GI, "delay": 1}),
-        (MpcNO, {}),
+        (MpcNO, {"solver": PROXSUITE}),
     ],
     ids=["npla", "k1", "npln-proxsuite", "npln-gi-delay", "no-proxsuite"],
 )
@@ -165,7 +181,7 @@ def test_fused_npln_answers_interior_qps_itself_and_hands_the_others_to_proxsuit
     """MPC-NPLn on proxsuite: the fused kernel answers a QP whose unconstrained minimiser is strictly
     feasible (0 QP iterations) and hands the others to ProxQP; both kinds of sample agree with the
     reference path (instances of two samples, half with a far target: torque limits active)."""
-    py, co = _pair(MpcNPLn)
+    py, co = _pair(MpcNPLn, solver=PROXSUITE)
     assert co.fused.I[fm.I_INTERIOR] == 1 and py.fused is None
     kinds = {"interior": 0, "proxqp": 0}
     for x, u_prev, target in _instances(3, 40):
@@ -192,7 +208,7 @@ def test_fused_npln_answers_interior_qps_itself_and_hands_the_others_to_proxsuit
 def test_array_inputs_equal_the_reference_inputs(d, Nu):
     """CompiledPrediction._inputs (the arms' rollouts) gives Prediction.inputs' torques bit for bit,
     the torque history of a delay included."""
-    ctrl = MpcNO(MpcConfig(kernel="compiled", delay=d, Nu=Nu))
+    ctrl = MpcNO(MpcConfig(kernel="compiled", delay=d, Nu=Nu, solver=PROXSUITE))
     rng = np.random.default_rng(d + Nu)
     x = np.array([0.3, -0.2, 0.5, 0.1])
     ref = _ref([0.5, 0.1])
@@ -319,6 +335,7 @@ Q = np.tile([0.1, 0.2], (19, 1))
 ref = Reference(Q, 0 * Q, 0 * Q)
 x = np.array([0.0, 0.0, 0.1, 0.0])
 GI = "goldfarb-idnani"
+PROXSUITE = "proxsuite"
 for label, make in (
     ("npla", lambda: MpcNPLa()),
     ("k1", lambda: MpcNPLa(MpcConfig(nrlin=10))),

@@ -195,9 +195,10 @@ def test_mpc_no_keeps_proxqp_on_every_qp_and_the_npls_may_skip_it():
     iterates); MPC-NPLn's may answer interior QPs directly. Only on the compiled path."""
     from controllers.mpc.controller import MpcNO, MpcNPLn
 
-    assert MpcNO(MpcConfig()).layout.qp_backend()._try_interior is False
-    assert MpcNPLn(MpcConfig()).layout.qp_backend()._try_interior is True
-    assert MpcNPLn(MpcConfig(kernel="python")).layout.qp_backend()._try_interior is False
+    proxsuite = MpcConfig(solver="proxsuite")
+    assert MpcNO(proxsuite).layout.qp_backend()._try_interior is False
+    assert MpcNPLn(proxsuite).layout.qp_backend()._try_interior is True
+    assert MpcNPLn(MpcConfig(kernel="python", solver="proxsuite")).layout.qp_backend()._try_interior is False
 
 
 def test_the_polish_drops_multipliers_of_bounds_the_answer_does_not_meet():

@@ -68,7 +68,7 @@ def test_broken_qp_is_degraded_with_fallbacks_counted(monkeypatch, algo, fault):
     """A proxsuite QP raising, answering NaN, 1e9 or -50x its optimum: degraded, each bad answer counted."""
     monkeypatch.setattr(qp.ProxsuiteDense, "solve", _broken_solve(qp.ProxsuiteDense.solve, fault))
     _every_qp_to_the_backend(monkeypatch)
-    result = run(RunSpec.make(algo, Scenario(dist="Cf+Zu")))
+    result = run(RunSpec.make(algo, Scenario(dist="Cf+Zu"), solver="proxsuite"))
     n = result.metrics["samples"]
     assert result.status == "degraded", (result.status, result.reason)
     assert FAULTS[fault] in result.reason
@@ -83,7 +83,7 @@ def test_a_broken_backend_meets_only_the_qps_with_an_active_limit(monkeypatch):
     """With the interior answers on (the default), the compiled MPC-NPLn still validates and counts every
     QP the broken backend answers: a step reference saturates the torque in some samples only."""
     monkeypatch.setattr(qp.ProxsuiteDense, "solve", _broken_solve(qp.ProxsuiteDense.solve, "nan"))
-    result = run(RunSpec.make("mpc-npln", Scenario(ref="step", dist="Cf")))
+    result = run(RunSpec.make("mpc-npln", Scenario(ref="step", dist="Cf"), solver="proxsuite"))
     fallbacks, n = result.metrics["fallbacks"], result.metrics["samples"]
     assert result.status == "degraded" and FAULTS["nan"] in result.reason
     assert 0 < fallbacks < n
@@ -107,7 +107,7 @@ def test_degraded_run_exits_0_and_says_so(monkeypatch, capsys):
     """`bench run` of a degraded run exits 0 and reports the status and the fallback count."""
     monkeypatch.setattr(qp.ProxsuiteDense, "solve", _broken_solve(qp.ProxsuiteDense.solve, "raise"))
     _every_qp_to_the_backend(monkeypatch)
-    assert main(["run", "--algo", "mpc-npln", "--json"]) == 0
+    assert main(["run", "--algo", "mpc-npln", "--solver", "proxsuite", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["status"] == "degraded" and doc["fallbacks"] == 500 and "injected" in doc["reason"]
 
@@ -122,7 +122,7 @@ def test_nan_jacobian_leaves_only_the_hold_and_is_unstable(monkeypatch, algo):
         return np.full_like(A, np.nan), np.full_like(B, np.nan)
 
     monkeypatch.setattr(EddmModel, "jacobians", nan_jacobians)
-    result = run(RunSpec.make(algo, Scenario(dist="Cf+Zu")))
+    result = run(RunSpec.make(algo, Scenario(dist="Cf+Zu"), solver="proxsuite"))
     n = result.metrics["samples"]
     assert result.status == "unstable", (result.status, result.reason)
     assert "after settling" in result.reason

@@ -1,5 +1,6 @@
 """Regression of our ISE tables: every run of the paper grid, on both plants, against the golden file."""
 
+import json
 import math
 
 from bench.paper import golden
@@ -12,8 +13,17 @@ def test_golden_file_covers_the_paper_grid():
     assert all(e["status"] == "ok" and math.isfinite(e["ise"]) for e in entries.values())
 
 
-def test_every_ise_reproduces_to_1e9():
-    """The whole grid recomputed equals the golden ISE to 1e-9 relative; the claims keep their verdicts."""
+def test_every_run_stores_a_measured_tolerance():
+    """Every golden run carries its tolerance (at least 1e-9 relative), measured over the numeric
+    environments the file names (all of bench.paper.golden.ENVIRONMENTS)."""
+    doc = json.loads(golden.GOLDEN_PATH.read_text())
+    assert doc["environments"] == [name for name, _ in golden.ENVIRONMENTS]
+    assert all(golden.RTOL <= e["rtol"] < 1e-6 for e in doc["runs"].values())
+
+
+def test_every_ise_reproduces_to_its_tolerance():
+    """The whole grid recomputed equals the golden ISE, each run to its stored tolerance (1e-9 relative
+    unless the spread over other numeric environments needed more); the claims keep their verdicts."""
     ours = golden.compute(golden.paper_specs(), jobs=2)
     lines = golden.diff(ours, golden.read()) + golden.diff_claims(ours, golden.read_claims())
     assert not lines, (

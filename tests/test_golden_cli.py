@@ -1,4 +1,4 @@
-"""Tests of `python -m bench golden --results DIR`: every golden run exactly once, readable, to RTOL."""
+"""Tests of `python -m bench golden --results DIR`: every golden run exactly once, readable, to its tolerance."""
 
 import math
 from pathlib import Path
@@ -33,11 +33,45 @@ def _golden(results: Path, capsys) -> tuple[int, str, str]:
 
 
 def test_tolerance_is_the_contract():
-    """RTOL is 1e-9: a move of 1e-8 relative is reported, 1e-10 is not."""
+    """RTOL is 1e-9: a move of 1e-8 relative is reported, 1e-10 is not (an entry without a stored rtol)."""
     assert golden.RTOL == 1e-9
     g = {"a": {"run_id": "x", "ise": 1.0, "overshoot_pct": 0.0, "status": "ok"}}
     assert golden.diff({"a": dict(g["a"], ise=1.0 + 1e-10)}, g) == []
     assert len(golden.diff({"a": dict(g["a"], ise=1.0 + 1e-8)}, g)) == 1
+
+
+def test_each_run_is_held_to_its_stored_tolerance():
+    """A run stored with rtol 1e-7 passes a move of 5e-8 and fails one of 2e-7; another stored with the
+    default fails 5e-8: tolerances are per run."""
+    g = {
+        "loose": {"run_id": "x", "ise": 2.0, "overshoot_pct": 0.0, "status": "ok", "rtol": 1e-7},
+        "tight": {"run_id": "y", "ise": 2.0, "overshoot_pct": 0.0, "status": "ok", "rtol": 1e-9},
+    }
+    ours = {k: dict(v, ise=2.0 * (1 + 5e-8)) for k, v in g.items()}
+    (line,) = golden.diff(ours, g)
+    assert line.startswith("~ tight:") and "tolerance 1e-09" in line
+    assert len(golden.diff({k: dict(v, ise=2.0 * (1 + 2e-7)) for k, v in g.items()}, g)) == 2
+
+
+def test_tolerances_are_ten_times_the_measured_spread():
+    """with_tolerances: rtol = max(1e-9, 10 x the largest relative spread over the environments), rounded
+    to 3 digits; a run that changes status, or is missing, in another environment is a problem line."""
+    base = {
+        "a": {"run_id": "a", "ise": 1.0, "overshoot_pct": 0.0, "status": "ok"},
+        "b": {"run_id": "b", "ise": 4.0, "overshoot_pct": 0.0, "status": "ok"},
+    }
+    others = {
+        "e1": {"a": dict(base["a"], ise=1.0 + 3e-9), "b": dict(base["b"])},
+        "e2": {"a": dict(base["a"], ise=1.0 - 1.23456e-8), "b": dict(base["b"], ise=4.0 * (1 + 1e-12))},
+    }
+    out, problems = golden.with_tolerances(base, others)
+    assert problems == []
+    assert out["a"]["rtol"] == pytest.approx(1.23e-7, rel=1e-12)
+    assert out["b"]["rtol"] == golden.RTOL
+    flipped = {"e1": {"a": dict(base["a"], status="unstable")}}
+    _, problems = golden.with_tolerances(base, flipped)
+    assert any("a is unstable there, ok here" in p for p in problems)
+    assert any("b is missing" in p for p in problems)
 
 
 def test_the_golden_values_themselves_pass(tmp_path, capsys):

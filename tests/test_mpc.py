@@ -528,7 +528,7 @@ def test_npln_falls_back_to_npla_when_the_qp_fails(monkeypatch, broken):
     """A QP that raises or returns NaN makes MPC-NPLn record a fallback and return MPC-NPLa's torque."""
     x = np.array([0.2, 0.3, 0.0, 0.0])
     ref = constant_ref((1.5, 1.5), 18)
-    ctrl = MpcNPLn()
+    ctrl = MpcNPLn(MpcConfig(solver="proxsuite"))
     ctrl.reset(x)
     backend = ctrl.layout.qp_backend()
     monkeypatch.setattr(type(backend), "solve", broken if broken is _nan else staticmethod(broken))
@@ -544,7 +544,7 @@ def test_no_falls_back_through_npln_npla_to_hold(monkeypatch):
     """MPC-NO's chain NO -> NPLn -> NPLa -> hold u(k-1) ends with a finite, in-limit torque."""
     x = np.array([0.2, 0.3, 0.0, 0.0])
     ref = constant_ref((1.5, 1.5), 18)
-    ctrl = MpcNO()
+    ctrl = MpcNO(MpcConfig(solver="proxsuite"))
     ctrl.reset(x, np.array([250.0, -20.0]))  # clipped to the limits
     monkeypatch.setattr(type(ctrl.layout.qp_backend()), "solve", staticmethod(_raise))
     res = ctrl.step(x, ref)

@@ -44,10 +44,10 @@ class MpcConfig:
     """Linearisation (M, K1) refreshed every nrlin >= 1 samples (MPC-NPLa and MPC-NPLn; MPC-NO ignores it)."""
     npla_gain: str = "auto"
     """MPC-NPLa law: 'solve' = (24) each sample, 'k1' = (30)-(31), 'auto' = solve if nrlin == 1 else k1."""
-    solver: str = "proxsuite"
-    """QP backend: 'proxsuite' (dense API, warm-started), 'daqp' (called directly), 'goldfarb-idnani'
-    (compiled,
-    needs numba) or any installed qpsolvers name."""
+    solver: str = "goldfarb-idnani"
+    """QP backend: 'goldfarb-idnani' (the compiled dual active-set solver: the fastest, and free of BLAS,
+    so its answers are the same bits on every x86-64 CPU), 'proxsuite' (dense API, warm-started),
+    'daqp' (called directly) or any installed qpsolvers name."""
     du_max: tuple[float, ...] | None = None
     """Rate limits |du_i| <= du_max_i per sample, > 0 [N m]; None = no rate limit."""
     y_min: tuple[float, ...] | None = None
