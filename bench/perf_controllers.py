@@ -7,7 +7,7 @@ Three benchmarks, each through :func:`bench.runner.run`, compared side by side i
   it matters ('python', the readable reference path, and 'compiled'), and the 7-DOF Menagerie
   Panda at Tc = 1 ms when the ``arms`` extra is installed. Each case runs once to warm up, then
   ``repeats`` timed runs; the row is the run with the lowest median (noise only ever adds time).
-- :func:`peers_table` (``bench perf --peers``): our five controllers, their fastest variants and
+- :func:`peers_table` (``bench perf --peers``): our five controllers, their other variants and
   the peers of :mod:`controllers.peers` (CasADi + IPOPT, CasADi SQP and RTI, do-mpc), interleaved
   over ``repeats`` rounds on cubic and step references; each row pools the rounds' steps.
 - :func:`targets` (``bench perf --peers``): the speed targets of the project, as ratios of rows
@@ -40,7 +40,7 @@ from models.errors import ConfigError
 TC = 0.005  # [s]
 PANDA = "menagerie:franka_emika_panda"
 """The 7-DOF arm timed at Tc = 1 ms."""
-GI = "goldfarb-idnani"
+PROXSUITE = "proxsuite"
 
 CASES: tuple[tuple[str, str, dict[str, Any], float], ...] = (
     ("ctc-pid", "ctc-pid", {}, 15.0),
@@ -50,22 +50,22 @@ CASES: tuple[tuple[str, str, dict[str, Any], float], ...] = (
     ("mpc-npla python", "mpc-npla", {"kernel": "python"}, math.nan),
     ("mpc-npla k1 nrlin=10", "mpc-npla", {"nrlin": 10}, 30.0),
     ("mpc-npla k1 nrlin=10 python", "mpc-npla", {"nrlin": 10, "kernel": "python"}, math.nan),
-    ("mpc-npln proxsuite", "mpc-npln", {}, 200.0),
+    ("mpc-npln", "mpc-npln", {}, 200.0),
+    ("mpc-npln proxsuite", "mpc-npln", {"solver": PROXSUITE}, math.nan),
     ("mpc-npln daqp", "mpc-npln", {"solver": "daqp"}, math.nan),
-    ("mpc-npln goldfarb-idnani", "mpc-npln", {"solver": GI}, math.nan),
     ("mpc-npln quadprog", "mpc-npln", {"solver": "quadprog"}, math.nan),
     ("mpc-npln delay=1", "mpc-npln", {"delay": 1}, math.nan),
     ("mpc-no", "mpc-no", {}, 2000.0),
-    ("mpc-no goldfarb-idnani", "mpc-no", {"solver": GI}, math.nan),
+    ("mpc-no proxsuite", "mpc-no", {"solver": PROXSUITE}, math.nan),
 )
 """EDDM cases: (label, algo, options, target median [us] or nan)."""
 ARM_CASES: tuple[tuple[str, str, dict[str, Any], float], ...] = (
     ("panda 1 kHz ctc-pid", "ctc-pid", {}, math.nan),
     ("panda 1 kHz mpc-npla", "mpc-npla", {}, math.nan),
     ("panda 1 kHz mpc-npln", "mpc-npln", {}, 200.0),
-    ("panda 1 kHz mpc-npln goldfarb-idnani", "mpc-npln", {"solver": GI}, 200.0),
+    ("panda 1 kHz mpc-npln proxsuite", "mpc-npln", {"solver": PROXSUITE}, math.nan),
     ("panda 1 kHz mpc-no", "mpc-no", {}, 200.0),
-    ("panda 1 kHz mpc-no goldfarb-idnani", "mpc-no", {"solver": GI}, 200.0),
+    ("panda 1 kHz mpc-no proxsuite", "mpc-no", {"solver": PROXSUITE}, math.nan),
 )
 """Panda cases at Tc = 1 ms: (label, algo, options, target median [us] or nan)."""
 
@@ -205,7 +205,7 @@ def arms_available() -> str | None:
 
 
 def _have(options: dict[str, Any]) -> bool:
-    return options.get("solver", "proxsuite") in installed_solvers()
+    return options.get("solver", MpcConfig.solver) in installed_solvers()
 
 
 def run_all(samples: int = 2000, repeats: int = 1, arms: bool = True) -> list[dict]:
@@ -283,10 +283,10 @@ def format_rows(rows: list[dict], compile_s: dict[str, float] | None = None) -> 
 # -- bench perf --peers ------------------------------------------------------------------------------
 OURS: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("mpc-no", "mpc-no", {}),
-    ("mpc-no goldfarb-idnani", "mpc-no", {"solver": GI}),
+    ("mpc-no proxsuite", "mpc-no", {"solver": PROXSUITE}),
     ("mpc-npln", "mpc-npln", {}),
     ("mpc-npln daqp", "mpc-npln", {"solver": "daqp"}),
-    ("mpc-npln goldfarb-idnani", "mpc-npln", {"solver": GI}),
+    ("mpc-npln proxsuite", "mpc-npln", {"solver": PROXSUITE}),
     ("mpc-npla", "mpc-npla", {}),
     ("mpc-npla python", "mpc-npla", {"kernel": "python"}),
     ("mpc-npla k1", "mpc-npla", {"nrlin": 10}),
@@ -460,20 +460,10 @@ def targets(rows: list[dict], ref: str = "cubic") -> list[dict]:
     """The speed targets as ratios of ``peers_table`` rows on ``ref`` (NaN where a case is missing).
 
     Each target: ``name``, ``ours`` and ``theirs`` (labels), their medians [us], ``value`` (the
-    ratio as the target states it), ``bound`` and ``met``. MPC-NPLn and MPC-NO take their fastest
-    variant of the run; the proxsuite figure is the default row.
+    ratio as the target states it), ``bound`` and ``met``. Every target is met by the defaults (what
+    ``run --algo X`` gives); the proxsuite rows are for comparison.
     """
-
-    def fastest(prefix: str) -> str:
-        cands = [
-            r
-            for r in rows
-            if r.get("label", "").startswith(prefix) and r.get("ref") == ref and "median_us" in r
-        ]
-        cands = [r for r in cands if "python" not in r["label"]]
-        return min(cands, key=lambda r: r["median_us"])["label"] if cands else prefix
-
-    no, npln = fastest("mpc-no"), fastest("mpc-npln")
+    no, npln = "mpc-no", "mpc-npln"
     out = []
 
     def add(name: str, ours: str, theirs: str, kind: str, bound: float) -> None:
@@ -498,20 +488,9 @@ def targets(rows: list[dict], ref: str = "cubic") -> list[dict]:
 
     add("MPC-NO <= 1/3 of casadi-sqp (Gauss-Newton, JIT)", no, "casadi-sqp gn jit", "fraction", 1.0 / 3.0)
     add("MPC-NO >= 20x faster than casadi-ipopt", no, "casadi-ipopt", "speedup", 20.0)
-    add(
-        "MPC-NPLn (fastest backend) <= 1/3 of casadi-rti (Gauss-Newton, JIT)",
-        npln,
-        "casadi-rti gn jit",
-        "fraction",
-        1.0 / 3.0,
-    )
-    add(
-        "MPC-NPLn proxsuite (the paper's backend), for comparison",
-        "mpc-npln",
-        "casadi-rti gn jit",
-        "info",
-        math.nan,
-    )
+    add("MPC-NPLn <= 1/3 of casadi-rti (Gauss-Newton, JIT)", npln, "casadi-rti gn jit", "fraction", 1.0 / 3.0)
+    add("MPC-NPLn on proxsuite, for comparison", "mpc-npln proxsuite", "casadi-rti gn jit", "info", math.nan)
+    add("MPC-NO on proxsuite, for comparison", "mpc-no proxsuite", "casadi-sqp gn jit", "info", math.nan)
     add(
         "MPC-NPLa >= 5x faster than the reference (python) path",
         "mpc-npla",
@@ -538,21 +517,18 @@ GRID_TARGET = 0.5
 
 
 def arm_targets(rows: list[dict]) -> list[dict]:
-    """The 1 kHz Panda targets from :func:`run_all`'s Panda rows: for MPC-NPLn and MPC-NO, their fastest
-    variant's median (<= 200 us) and p99 (<= 1 ms) per step. A missing case gives NaN and met None."""
+    """The 1 kHz Panda targets from :func:`run_all`'s Panda rows: for MPC-NPLn and MPC-NO, the default
+    configuration's median (<= 200 us) and p99 (<= 1 ms) per step. A missing case gives NaN and met None."""
     out = []
     for algo, name in (("mpc-npln", "MPC-NPLn"), ("mpc-no", "MPC-NO")):
-        cands = [
-            r for r in rows if r.get("algo") == algo and r.get("Tc") == 0.001 and r.get("robot", "") != "eddm"
-        ]
-        best = min(cands, key=lambda r: r["median_us"]) if cands else None
-        label = best["controller"] if best else f"panda 1 kHz {algo}"
+        label = f"panda 1 kHz {algo}"
+        best = next((r for r in rows if r.get("controller") == label and r.get("Tc") == 0.001), None)
         bounds = (("median_us", ARM_TARGET_MEDIAN_US, "median"), ("p99_us", ARM_TARGET_P99_US, "p99"))
         for key, bound, what in bounds:
             value = float(best[key]) if best else math.nan
             out.append(
                 {
-                    "name": f"Panda at Tc = 1 ms: {name} (fastest backend) {what} <= {bound:g} us",
+                    "name": f"Panda at Tc = 1 ms: {name} {what} <= {bound:g} us",
                     "ours": label,
                     "theirs": "-",
                     "ours_us": value,

@@ -16,14 +16,15 @@ def _by_name(items: list[dict], start: str) -> dict:
     return item
 
 
-def test_targets_take_the_fastest_variant_and_state_each_ratio() -> None:
+def test_targets_hold_the_defaults_and_state_each_ratio() -> None:
+    """Each target is the default row's ratio (what `run --algo X` gives); other backends are info rows."""
     rows = [
-        _peer("mpc-no", 100.0),
-        _peer("mpc-no goldfarb-idnani", 30.0),
+        _peer("mpc-no", 30.0),
+        _peer("mpc-no proxsuite", 100.0),
         _peer("casadi-sqp gn jit", 100.0),
         _peer("casadi-ipopt", 900.0),
-        _peer("mpc-npln", 60.0),
-        _peer("mpc-npln goldfarb-idnani", 20.0),
+        _peer("mpc-npln", 20.0),
+        _peer("mpc-npln proxsuite", 10.0),
         _peer("casadi-rti gn jit", 50.0),
         _peer("mpc-npla", 10.0),
         _peer("mpc-npla python", 60.0),
@@ -35,17 +36,20 @@ def test_targets_take_the_fastest_variant_and_state_each_ratio() -> None:
     ]
     items = pc.targets(rows, "cubic")
     sqp = _by_name(items, "MPC-NO <= 1/3")
-    assert sqp["ours"] == "mpc-no goldfarb-idnani" and math.isclose(sqp["value"], 0.3) and sqp["met"]
+    assert sqp["ours"] == "mpc-no" and math.isclose(sqp["value"], 0.3) and sqp["met"]
     ipopt = _by_name(items, "MPC-NO >= 20x")
     assert math.isclose(ipopt["value"], 30.0) and ipopt["met"]
-    rti = _by_name(items, "MPC-NPLn (fastest")
-    assert math.isclose(rti["value"], 0.4) and rti["met"] is False
-    assert _by_name(items, "MPC-NPLn proxsuite")["met"] is None
+    rti = _by_name(items, "MPC-NPLn <= 1/3")
+    assert rti["ours"] == "mpc-npln" and math.isclose(rti["value"], 0.4) and rti["met"] is False
+    info = _by_name(items, "MPC-NPLn on proxsuite")
+    assert info["met"] is None and math.isclose(info["value"], 0.2)
+    assert _by_name(items, "MPC-NO on proxsuite")["met"] is None
     assert _by_name(items, "K1")["met"] is False  # 4x < 5x
     assert _by_name(items, "CTC-PID")["met"] is True
 
 
 def test_a_missing_case_is_not_met_nor_failed() -> None:
+    """A target whose rows are missing is neither met nor failed (None)."""
     items = pc.targets([_peer("mpc-no", 10.0)], "cubic")
     assert all(t["met"] is None for t in items if t["theirs"] == "casadi-sqp gn jit")
 
@@ -57,18 +61,19 @@ def _arm(controller: str, algo: str, med: float, p99: float) -> dict:
     }  # fmt: skip
 
 
-def test_arm_targets_bound_median_and_p99_of_the_fastest_backend() -> None:
+def test_arm_targets_bound_median_and_p99_of_the_defaults() -> None:
+    """The Panda targets hold the default rows (not the fastest of the variants)."""
     rows = [
-        _arm("panda 1 kHz mpc-npln", "mpc-npln", 300.0, 900.0),
-        _arm("panda 1 kHz mpc-npln goldfarb-idnani", "mpc-npln", 180.0, 1200.0),
+        _arm("panda 1 kHz mpc-npln", "mpc-npln", 180.0, 1200.0),
+        _arm("panda 1 kHz mpc-npln proxsuite", "mpc-npln", 150.0, 900.0),
         _arm("panda 1 kHz mpc-no", "mpc-no", 2500.0, 4000.0),
     ]
     items = pc.arm_targets(rows)
-    med = _by_name(items, "Panda at Tc = 1 ms: MPC-NPLn (fastest backend) median")
-    p99 = _by_name(items, "Panda at Tc = 1 ms: MPC-NPLn (fastest backend) p99")
-    assert med["ours"] == "panda 1 kHz mpc-npln goldfarb-idnani" and med["met"] is True
+    med = _by_name(items, "Panda at Tc = 1 ms: MPC-NPLn median")
+    p99 = _by_name(items, "Panda at Tc = 1 ms: MPC-NPLn p99")
+    assert med["ours"] == "panda 1 kHz mpc-npln" and med["met"] is True and med["value"] == 180.0
     assert p99["value"] == 1200.0 and p99["met"] is False
-    assert _by_name(items, "Panda at Tc = 1 ms: MPC-NO (fastest backend) median")["met"] is False
+    assert _by_name(items, "Panda at Tc = 1 ms: MPC-NO median")["met"] is False
     missing = pc.arm_targets([])
     assert len(missing) == 4 and all(t["met"] is None and math.isnan(t["value"]) for t in missing)
 
@@ -81,9 +86,9 @@ def test_grid_target_and_the_table() -> None:
     lines = text.strip().splitlines()
     assert len(lines) == 2 + 5
     assert "| 0.400 | <= 0.500 | yes |" in lines[2]
-    no_med = next(line for line in lines if "MPC-NO (fastest backend) median" in line)
+    no_med = next(line for line in lines if "MPC-NO median" in line)
     assert "| 150.0 us | <= 200 us | yes |" in no_med
-    npln = next(line for line in lines if "MPC-NPLn (fastest backend) median" in line)
+    npln = next(line for line in lines if "MPC-NPLn median" in line)
     assert npln.endswith("| - |")
 
 
