@@ -344,7 +344,7 @@ for label, make in (
 ):
     ctrl = make()
     assert ctrl.kernel == "compiled" and ctrl.fused is not None
-    assert fm.eddm_step.signatures, "not loaded by the constructor"
+    assert fm.mpc_step.signatures, "not loaded by the constructor"
     ctrl.reset(x, np.zeros(2))
     times = []
     for _ in range(100):

@@ -113,7 +113,7 @@ class CompiledPrediction(Prediction):
             buffers = (np.zeros((nN, nv)), np.zeros((nv, nv)), np.zeros((nv, nN)), np.zeros((n, nN)))
         self.M, self.G, self.MtPsi, self.K1 = buffers
         self.M0 = self.M[:, :n]
-        self._eddm = getattr(model, "compiled", False) and hasattr(model, "P")
+        self._eddm = getattr(model, "compiled", False) and getattr(getattr(model, "P", None), "ndim", 0) == 1
         self._us = np.empty((N, n))
         self._S = np.empty(4 * nv)
 
@@ -262,12 +262,12 @@ class ArrayTorqueHistory(TorqueHistory):
         self._buf[-1] = u
 
 
-class FusedEddmStep:
-    """One kernel call per sample for an EDDM MPC controller (module docstring).
+class FusedStep:
+    """One kernel call per sample for an MPC controller (module docstring).
 
     Parameters
     ----------
-    ctrl : the controller (its config, layout and compiled EDDM model).
+    ctrl : the controller (its config, layout and compiled model: the EDDM's or a chain's).
     mode : ``models.fast.mpc.MODE_*``: the fused optimiser, or MODE_PREPARE (Python optimisers).
     """
 
@@ -282,7 +282,7 @@ class FusedEddmStep:
         self.layout = fl
         self.F, self.I = fl.F, fl.I
         v = fl.view
-        v("P")[:] = ctrl.model.P  # the compiled EDDM model's constants, copied: the model is fixed
+        self.P = ctrl.model.P.copy()  # the compiled model's constants (models.fast.model), fixed
         v("psi")[:] = lay.psi
         v("lam")[:] = lay.lam
         v("umax")[:] = lay.umax
@@ -419,17 +419,17 @@ class FusedEddmStep:
         """The per-sample ``step(x, ref)`` (the instance's ``step``, and the controller's; see below).
 
         ``step``: the measured ``x(k)`` (2n,) and the reference window (rows k..k+N) -> the torque
-        u(k) [N m]: one :func:`models.fast.mpc.eddm_step` call, then the result's record. The
+        u(k) [N m]: one :func:`models.fast.mpc.mpc_step` call, then the result's record. The
         torque and the prediction are views of one fresh array the kernel filled (the caller may
         keep them); the kernel returns the rest of the record by value. A closure, so that a
         sample costs no attribute look-ups; anything but a fused success (MPC-NPLn's Python QP
         backend, a fused failure, the Python optimisers) goes on in ordinary methods.
         """
-        F, I = self.F, self.I
+        P, F, I = self.P, self.F, self.I
         n, N = self.n, self.N
         xshape, oshape = (2 * n,), (N + 1, n)
         names, statuses = self._names, _STATUSES
-        kernel = fm.eddm_step
+        kernel = fm.mpc_step
         ndarray, empty, asarray = np.ndarray, np.empty, np.asarray
         diagnostics, result = _diagnostics, _result
         finish = self._finish
@@ -448,7 +448,7 @@ class FusedEddmStep:
                     f"ref: the reference window needs N + 1 = {N + 1} rows (samples k..k+N), got {len(q)}"
                 )
             out = empty(oshape)  # the torque, then the prediction: the result's own arrays
-            code, status, iters, key, t_free, t_lin, t_opt, cost = kernel(F, I, x, q, out)
+            code, status, iters, key, t_free, t_lin, t_opt, cost = kernel(P, F, I, x, q, out)
             if code or prepare:
                 return finish(code, out)
             try:

@@ -17,7 +17,7 @@ import numpy as np
 
 from controllers.base import Diagnostics, Reference, StepResult
 from controllers.mpc.config import MpcConfig
-from controllers.mpc.compiled import GOLDFARB_IDNANI, ArrayTorqueHistory, CompiledPrediction, FusedEddmStep
+from controllers.mpc.compiled import GOLDFARB_IDNANI, ArrayTorqueHistory, CompiledPrediction, FusedStep
 from controllers.mpc.estimator import DisturbanceEstimator
 from controllers.mpc.fallback import FallbackChain, Stage
 from controllers.mpc.history import TorqueHistory
@@ -76,12 +76,12 @@ class MpcController:
         k1 = config.npla_gain == "k1" or (config.npla_gain == "auto" and config.nrlin > 1)
         self.prediction_k1 = k1
         self.estimator = DisturbanceEstimator(self.model, config.disturbance_model, config.v_smoothing)
-        self.fused: FusedEddmStep | None = None
-        """The one-call-per-sample kernel (EDDM, compiled), or None."""
+        self.fused: FusedStep | None = None
+        """The one-call-per-sample kernel (compiled models: the EDDM, serial chains), or None."""
         self._last_problem: StepProblem | None = None
         self.__plan: np.ndarray | None = None
         if compiled and getattr(self.model, "fused", False):
-            self.fused = FusedEddmStep(self, self.fused_mode())
+            self.fused = FusedStep(self, self.fused_mode())
             fused = self.fused
             self.prediction = CompiledPrediction(self.model, self.layout, k1, fused.buffers, fused.I)
             self.history = ArrayTorqueHistory(config.delay, robot.u_max, self.fused.hist)
@@ -90,7 +90,7 @@ class MpcController:
             self.prediction = pred_cls(self.model, self.layout, k1)
             self.history = TorqueHistory(config.delay, robot.u_max)
         self.chain = FallbackChain(self.stages())
-        if self.fused is not None:  # the fused kernel's closure answers step() (see FusedEddmStep._bind)
+        if self.fused is not None:  # the fused kernel's closure answers step() (see FusedStep._bind)
             self.step = self.fused.step
         self.reset(np.zeros(2 * robot.n))
 
@@ -186,7 +186,7 @@ class MpcController:
     def step(self, x: np.ndarray, ref: Reference) -> StepResult:
         """Measured state ``x(k)`` (2n,) and the reference window (rows k..k+N) -> torque u(k) [N m].
 
-        With the fused EDDM kernel the instance's ``step`` is :class:`FusedEddmStep`'s (bound by the
+        With the fused EDDM kernel the instance's ``step`` is :class:`FusedStep`'s (bound by the
         constructor); this method then delegates to it.
         """
         if self.fused is not None:

@@ -415,6 +415,26 @@ def rollout(K, n, T, x, U, v, out):  # noqa: ANN001, ANN201
 
 
 @njit
+def predict_into(K, n, T, x, us, v, n_var, out):  # noqa: ANN001, ANN201
+    """Outputs (11)-(12) flat into ``out`` (N n,) for the inputs ``us`` (N, n): the first ``n_var`` vary,
+    then the last is held (the same steps as :func:`rollout` then :func:`free_trajectory`)."""
+    N = us.shape[0]
+    W = np.empty((n, WIDTH))
+    tau = np.empty(n)
+    a = np.empty(n)
+    q = x[:n].copy()
+    qd = x[n:].copy()
+    qn = np.empty(n)
+    qdn = np.empty(n)
+    for i in range(N):
+        _euler(K, n, T, q, qd, us[i] if i < n_var else us[N - 1], v, W, tau, a, qn, qdn)
+        for j in range(n):
+            q[j] = qn[j]
+            qd[j] = qdn[j]
+            out[i * n + j] = qn[j]
+
+
+@njit
 def accelerations(K, n, q, qd, tau, out):  # noqa: ANN001, ANN201
     """:func:`aba` as an entry point (tests, forward dynamics)."""
     aba(K, n, q, qd, tau, out, np.empty((n, WIDTH)))
@@ -438,14 +458,19 @@ class CompiledChainModel(EulerModel):
     """
 
     compiled = True
+    fused = True
+    """The MPC controllers run one fused kernel per sample on this model (models.fast.mpc.mpc_step)."""
     kernel_modules = ("chain",)
-    """The kernel modules it runs (for :func:`models.fast.warm_up`; chain's warms its derivatives too)."""
+    """The kernel modules it runs (for :func:`models.fast.warm_up`; chain's warms its derivatives and the
+    MPC's per-sample kernel for chains too)."""
 
     def __init__(self, robot: Any, Tc: float, K: np.ndarray) -> None:
         from models.fast import chain_derivatives  # it imports this module's kernels
 
         super().__init__(robot, Tc)
         self.K = K
+        self.P = K.reshape(1, -1)
+        """The constants as :mod:`models.fast.model` takes them (2-D: a chain)."""
         self._zero = np.zeros(self.nx)
         self._jacobians = chain_derivatives.jacobians
         self._rollout_sens = chain_derivatives.rollout_sens
@@ -520,6 +545,7 @@ def warm_up() -> None:
     free_trajectory(K, 1, 0.001, x, u, v, 2, np.empty((2, 1)))
     rollout(K, 1, 0.001, x, np.zeros((2, 1)), v, np.empty((2, 2)))
     accelerations(K, 1, x[:1], x[1:], u, np.empty(1))
-    from models.fast import chain_derivatives
+    from models.fast import chain_derivatives, mpc
 
     chain_derivatives.warm_up()
+    mpc.warm_up(K.reshape(1, -1))

@@ -316,7 +316,7 @@ class CompiledEddmModel(EddmModel):
     compiled = True
     """Every method is a compiled kernel."""
     fused = True
-    """The MPC controllers may run one fused kernel per sample on this model (models.fast.mpc.eddm_step)."""
+    """The MPC controllers may run one fused kernel per sample on this model (models.fast.mpc.mpc_step)."""
     kernel_modules = ("eddm",)
     """The kernel modules it runs (for :func:`models.fast.warm_up`)."""
 

@@ -4,7 +4,7 @@ Two levels, each equal to the readable reference of :mod:`controllers.mpc`:
 
 - building blocks on explicit arrays: :func:`condense` (the augmented step response (29) with
   the delay (32), ``M``, ``G = M' Psi M + Lam``, ``M' Psi``, ``K1`` of (30)), used for any arm;
-- :func:`eddm_step`, one call per sample for the EDDM arm: v(k) of (9), the reference (or the
+- :func:`mpc_step`, one call per sample for any arm (:mod:`models.fast.model`): v(k) of (9), the reference (or the
   internal reference (39)), the free trajectory (13)-(14), the linearisation when due, and
   (by ``mode``) MPC-NPLa (24)/(31) with trimming, MPC-NPLn's QP (23) or MPC-NO's Gauss-Newton
   SQP, both with the compiled Goldfarb-Idnani solver, then the torque history. The phases are
@@ -13,7 +13,7 @@ Two levels, each equal to the readable reference of :mod:`controllers.mpc`:
 
 The fused kernel's data travel in two packed arrays, a float64 workspace ``F`` (the model's
 parameters and period too) and an int64 array ``I`` (sizes, flags, state, outputs, and the offsets
-of every field of ``F``), built by :class:`FusedLayout`: a call of :func:`eddm_step` takes them,
+of every field of ``F``), built by :class:`FusedLayout`: a call of :func:`mpc_step` takes the model's constants, them,
 the state, the reference window and the array it fills with the torque and the prediction (each
 array argument costs numba about 0.05 us to unbox, more on a busy core), and returns the rest of
 the step's record by value. Field names follow :mod:`controllers.mpc.problem` and
@@ -27,8 +27,8 @@ import math
 import numpy as np
 
 from models.fast import njit, now_ns
-from models.fast.eddm import free_into, jacobians_into, predict_into, sens_into, step
 from models.fast.linalg import chol_solve_vec, cholesky
+from models.fast.model import f_into, free_into, jacobians_into, predict_into, sens_into
 from models.fast.qp import check_answer, gi_solve, strictly_inside
 
 # -- modes, statuses, failure codes -------------------------------------------------------------------
@@ -69,10 +69,12 @@ I_INTERIOR = 34
 proxsuite backend's interior answer, :meth:`controllers.qp.ProxsuiteDense._interior`)."""
 I_QP_DONE = 35
 """MODE_NPLN_EXT: 1 when this sample's QP was answered here (interior), 0 when it waits for Python."""
+I_WIDTH = 36
+"""Columns of the step response's scratch (``baug``, ``pc``, ``pn``): n, or n padded to whole 4-wide
+vectors for n > 4 (the padding columns stay zero; each column is computed on its own)."""
 I_ACT = 40  # active-constraint codes, up to 5 n of them
 FIELDS = (
     # constants
-    "P",
     "psi",
     "lam",
     "umax",
@@ -144,10 +146,7 @@ SCAL_SMOOTH, SCAL_RHO, SCAL_TOL, SCAL_COST, SCAL_T, SCAL_MARGIN = range(6)
 period Tc [s] of the Euler model, the interior answer's margin (controllers.qp.INTERIOR_MARGIN)."""
 I_OFF = 40 + 5 * 64
 """Offsets of FIELDS in F start here (I[I_OFF + i] .. I[I_OFF + i + 1])."""
-P_SIZE = 10
-"""Length of the EDDM's parameter vector P (models.fast.eddm.params_array), the field ``P``."""
 (
-    F_P,
     F_PSI,
     F_LAM,
     F_UMAX,
@@ -654,15 +653,16 @@ def _linearise(P, T, F, I):  # noqa: ANN001, ANN201
     x = _f(F, I, F_X)
     hist = _f(F, I, F_HIST).reshape((d + 1, n))
     row = 1 if d else 0
+    w = I[I_WIDTH]
     Aa = _f(F, I, F_AAUG).reshape((nxa, nxa))
-    Ba = _f(F, I, F_BAUG).reshape((nxa, n))
+    Ba = _f(F, I, F_BAUG).reshape((nxa, w))
     A = np.empty((nx, nx))
     B = np.empty((nx, n))
-    jacobians_into(P, T, x[0], x[1], x[2], x[3], hist[row, 0], hist[row, 1], A, B)
+    jacobians_into(P, n, T, x, hist[row], A, B)
     _augment(A, B, nx, n, d, Aa, Ba)
     flat = _f(F, I, F_FLAT).reshape((n * N, n))
     _step_response(
-        Aa, Ba, nxa, n, N, _f(F, I, F_PC).reshape((nxa, n)), _f(F, I, F_PN).reshape((nxa, n)), flat
+        Aa, Ba, nxa, n, N, _f(F, I, F_PC).reshape((nxa, w)), _f(F, I, F_PN).reshape((nxa, w)), flat
     )
     nv = n * Nu
     _condense(
@@ -822,19 +822,18 @@ def _npln_result(F, I):  # noqa: ANN001, ANN201
 
 @njit
 def outputs_sens(P, T, x, v, hist, z, N, Nu, us, Y, J, S):  # noqa: ANN001, ANN201
-    """Prediction.outputs_sens for the EDDM: Y and J = dY/dz at increments z (``us``, ``S``: scratch)."""
+    """Prediction.outputs_sens: Y and J = dY/dz at increments z (``us``, ``S``: scratch)."""
     d = hist.shape[0] - 1
     _inputs(hist, d, N, Nu, z, us)
-    sens_into(P, T, x, us, v, d, Nu, Y, J, S)
+    sens_into(P, hist.shape[1], T, x, us, v, d, Nu, Y, J, S)
 
 
 @njit
 def outputs(P, T, x, v, hist, z, N, Nu, us, Y):  # noqa: ANN001, ANN201
-    """Prediction.outputs for the EDDM: the nonlinear prediction (11)-(12) at increments z (``us``:
-    scratch)."""
+    """Prediction.outputs: the nonlinear prediction (11)-(12) at increments z (``us``: scratch)."""
     d = hist.shape[0] - 1
     _inputs(hist, d, N, Nu, z, us)
-    predict_into(P, T, x, us, v, min(N, d + Nu - 1), Y)
+    predict_into(P, hist.shape[1], T, x, us, v, min(N, d + Nu - 1), Y)
 
 
 @njit
@@ -871,6 +870,33 @@ def _outputs(P, T, F, I, z, Y):  # noqa: ANN001, ANN201
         _f(F, I, F_US).reshape((N, n)),
         Y,
     )
+
+
+@njit
+def _gauss_newton(J, psi, lam, Yref, Ylin, G, b):  # noqa: ANN001, ANN201
+    """The SQP's QP data: ``G = J' Psi J + Lam`` and ``b = J' Psi (Yref - Ylin)``.
+
+    Each entry is summed over the rows i in order from 0.0, ``G[a, c] += J[i, a] (J[i, c] psi_i)``,
+    with the rows as the outer loop: the inner loop then updates independent entries (it vectorises)
+    instead of one running sum per entry (latency-bound), with the same terms in the same order.
+    """
+    nN, nv = J.shape
+    for a in range(nv):
+        b[a] = 0.0
+        for c in range(nv):
+            G[a, c] = 0.0
+    for i in range(nN):
+        p = psi[i]
+        ri = Yref[i] - Ylin[i]
+        Ji = J[i]
+        for a in range(nv):
+            ja = Ji[a]
+            Ga = G[a]
+            for c in range(nv):
+                Ga[c] += ja * (Ji[c] * p)
+            b[a] += (ja * p) * ri
+    for a in range(nv):
+        G[a, a] += lam[a]
 
 
 @njit
@@ -937,17 +963,7 @@ def _no(P, T, F, I):  # noqa: ANN001, ANN201
             for c in range(nv):
                 s += J[i, c] * z[c]
             Ylin[i] = Y[i] - s
-        for a in range(nv):
-            for b in range(nv):
-                s = 0.0
-                for i in range(nN):
-                    s += J[i, a] * (J[i, b] * psi[i])
-                Gm[a, b] = s
-            Gm[a, a] += lam[a]
-            s = 0.0
-            for i in range(nN):
-                s += (J[i, a] * psi[i]) * (Yref[i] - Ylin[i])
-            bvec[a] = s
+        _gauss_newton(J, psi, lam, Yref, Ylin, Gm, bvec)
         code = _qp(F, I, Gm, bvec, J, Ylin)
         if code != 0:
             I[I_ITERS] = it
@@ -1047,11 +1063,10 @@ def _prepare(P, T, F, I, x_in, refq):  # noqa: ANN001, ANN201
     for i in range(nx):
         x[i] = x_in[i]
     if I[I_HAS_PREV] and I[I_DIST]:
-        f0, f1, f2, f3 = step(P, T, xprev[0], xprev[1], xprev[2], xprev[3], hist[0, 0], hist[0, 1])
-        v[0] = x[0] - f0
-        v[1] = x[1] - f1
-        v[2] = x[2] - f2
-        v[3] = x[3] - f3
+        fx = np.empty(nx)
+        f_into(P, n, T, xprev, hist[0], fx)
+        for i in range(nx):
+            v[i] = x[i] - fx[i]
         if I[I_SMOOTH]:
             s = _f(F, I, F_SCAL)[SCAL_SMOOTH]
             for i in range(nx):
@@ -1078,15 +1093,17 @@ def _prepare(P, T, F, I, x_in, refq):  # noqa: ANN001, ANN201
         return
     Y0 = _f(F, I, F_Y0)
     if d <= 1:
-        free_into(P, T, x[0], x[1], x[2], x[3], hist[d, 0], hist[d, 1], v, N, Y0, 0)
+        free_into(P, n, T, x, hist[d], v, N, Y0, 0)
     else:
-        q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
+        xs = x.copy()
+        fx = np.empty(nx)
         for p in range(d - 1):
-            q1, q2, w1, w2 = step(P, T, q1, q2, w1, w2, hist[p + 1, 0], hist[p + 1, 1])
-            q1, q2, w1, w2 = q1 + v[0], q2 + v[1], w1 + v[2], w2 + v[3]
-            Y0[2 * p] = q1
-            Y0[2 * p + 1] = q2
-        free_into(P, T, q1, q2, w1, w2, hist[d, 0], hist[d, 1], v, N - d + 1, Y0, 2 * (d - 1))
+            f_into(P, n, T, xs, hist[p + 1], fx)
+            for i in range(nx):
+                xs[i] = fx[i] + v[i]
+            for j in range(n):
+                Y0[n * p + j] = xs[j]
+        free_into(P, n, T, xs, hist[d], v, N - d + 1, Y0, n * (d - 1))
     e = _f(F, I, F_E)
     for i in range(n * N):
         e[i] = Yref[i] - Y0[i]
@@ -1139,18 +1156,17 @@ def npln_finish(F, I, x, out):  # noqa: ANN001, ANN201
 
 
 @njit(nogil=False)  # sweeps run in processes, not threads: releasing the GIL would only add to each call
-def eddm_step(F, I, x_in, refq, out):  # noqa: ANN001, ANN201
-    """One sample of an EDDM MPC (module docstring): the state ``x_in`` (2n,), the reference window
-    ``refq`` (N + 1, n) -> :func:`_report`'s tuple, whose code is 0, QP_READY (MODE_NPLN_EXT) or the
-    optimiser's failure code (history untouched). On success ``out`` (N + 1, n) holds the torque (row
-    0) and the prediction (rows 1..N). The model is F's ``P`` (the EDDM's parameters,
-    :func:`models.fast.eddm.params_array`) with the period ``scal[SCAL_T]``.
+def mpc_step(P, F, I, x_in, refq, out):  # noqa: ANN001, ANN201
+    """One sample of an MPC controller (module docstring): the state ``x_in`` (2n,), the reference
+    window ``refq`` (N + 1, n) -> :func:`_report`'s tuple, whose code is 0, QP_READY (MODE_NPLN_EXT) or
+    the optimiser's failure code (history untouched). On success ``out`` (N + 1, n) holds the torque
+    (row 0) and the prediction (rows 1..N). The model is ``P`` (:mod:`models.fast.model`: the EDDM's
+    parameters, or a chain's constants) with the period ``scal[SCAL_T]``.
 
     Phase times [ns] go to I[I_T_FREE], I[I_T_LIN], I[I_T_OPT] (opt up to the end of the epilogue).
     """
-    P = _f(F, I, F_P)
     T = _f(F, I, F_SCAL)[SCAL_T]
-    return _report(F, I, _eddm_step(P, T, F, I, x_in, refq, out))
+    return _report(F, I, _mpc_step(P, T, F, I, x_in, refq, out))
 
 
 @njit
@@ -1174,8 +1190,8 @@ def _report(F, I, code):  # noqa: ANN001, ANN201
 
 
 @njit
-def _eddm_step(P, T, F, I, x_in, refq, out):  # noqa: ANN001, ANN201
-    """eddm_step's work; returns its code."""
+def _mpc_step(P, T, F, I, x_in, refq, out):  # noqa: ANN001, ANN201
+    """mpc_step's work; returns its code."""
     clk = I[I_CLOCK : I_CLOCK + 2]
     t0 = now_ns(clk)
     I[I_LIN_DONE] = 0
@@ -1250,8 +1266,8 @@ class FusedLayout:
         nxa = nx + n * d
         if n > 64:
             raise ValueError("FusedLayout: at most 64 joints")
+        w = n if n <= 4 else 4 * ((n + 3) // 4)
         sizes = {
-            "P": P_SIZE,
             "psi": nN,
             "lam": nv,
             "umax": n,
@@ -1277,9 +1293,9 @@ class FusedLayout:
             "plan": nv,
             "pred": nN,
             "aaug": nxa * nxa,
-            "baug": nxa * n,
-            "pc": nxa * n,
-            "pn": nxa * n,
+            "baug": nxa * w,
+            "pc": nxa * w,
+            "pn": nxa * w,
             "flat": nN * n,
             "chol": nv * nv,
             "bvec": nv,
@@ -1321,6 +1337,7 @@ class FusedLayout:
         I = self.I
         I[I_N], I[I_NU], I[I_NJ], I[I_D] = N, Nu, n, d
         I[I_NQ], I[I_NIN] = nq, n_in
+        I[I_WIDTH] = w
         I[I_LIN_K] = -1
 
     def view(self, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
@@ -1330,17 +1347,19 @@ class FusedLayout:
         return v if shape is None else v.reshape(shape)
 
 
-def warm_up() -> None:
-    """Compile (or load) this module's kernels for float64 arrays."""
-    from models.eddm.params import LumpedParams
-    from models.fast.eddm import params_array
+def warm_up(P: np.ndarray | None = None) -> None:
+    """Compile (or load) this module's kernels for float64 arrays and the model ``P`` (default: the
+    EDDM's; a chain's 2-D constants compile the per-sample kernel for chains)."""
+    if P is None:
+        from models.eddm.params import LumpedParams
+        from models.fast.eddm import params_array
 
-    P = params_array(LumpedParams())
-    n, N, Nu = 2, 3, 2
+        P = params_array(LumpedParams())
+    n = 2 if P.ndim == 1 else (P.shape[1] - 3) // 24  # models.fast.chain.STRIDE values per joint
+    N, Nu = 3, 2
     nv = n * Nu
     lay = FusedLayout(n, N, Nu, 0, nv, nv)
     F, I = lay.F, lay.I
-    lay.view("P")[:] = P
     lay.view("scal")[SCAL_T] = 0.005
     lay.view("psi")[:] = 1.0
     lay.view("lam")[:] = 1.0
@@ -1356,8 +1375,10 @@ def warm_up() -> None:
     refq = np.zeros((N + 1, n))
     for mode in (MODE_PREPARE, MODE_NPLA, MODE_NPLN, MODE_NO, MODE_NPLN_EXT):
         I[I_MODE] = mode
-        eddm_step(F, I, np.zeros(4), refq, np.empty((N + 1, n)))
+        mpc_step(P, F, I, np.zeros(2 * n), refq, np.empty((N + 1, n)))
     npln_finish(F, I, np.zeros(nv), np.empty((N + 1, n)))
+    if P.ndim == 2:  # a chain: its per-sample kernel is warm; the rest does not depend on the model
+        return
     Mw, y, b = np.ones((n * N, nv)), np.zeros(n * N), np.zeros(nv)
     npl_gradient(Mw.T.copy(), y, b)
     qp_data(np.eye(nv), b, b[:n], b[:n], Mw, y, b[:n], b[:n], -1, -1, np.empty((nv, nv)), b.copy(),
