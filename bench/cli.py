@@ -185,7 +185,6 @@ def parse_sets(items: list[str]) -> dict[str, Any]:
 def spec_from_args(a: argparse.Namespace):
     """Build the RunSpec of `bench run` arguments (raises EddmError on bad values)."""
     from bench.runner import RunSpec
-
     from models.robots import load_robot
 
     Tc = a.tc

@@ -205,6 +205,8 @@ def arms_available() -> str | None:
 
 
 def _have(options: dict[str, Any]) -> bool:
+    from controllers.mpc.config import MpcConfig
+
     return options.get("solver", MpcConfig.solver) in installed_solvers()
 
 

@@ -7,8 +7,8 @@ import time
 
 import mujoco
 
-from models.errors import ConfigError
 from models.eddm.params import NOMINAL
+from models.errors import ConfigError
 from models.plants import TP_DEFAULT, make_plant, substeps
 
 HORIZON = 2.5  # [s]

@@ -1,6 +1,6 @@
 """The EDDM two-link direct-drive arm: parameters, the paper's analytic model and the plants."""
 
-from models.errors import EddmError
 from models.eddm.params import GRAVITY, NOMINAL, P1, LumpedParams, with_payload
+from models.errors import EddmError
 
 __all__ = ["GRAVITY", "NOMINAL", "P1", "EddmError", "LumpedParams", "with_payload"]

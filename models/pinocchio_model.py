@@ -269,6 +269,16 @@ class PinocchioModel(RobotModel):
         return A.copy() if self._identity else A[self._ix]
 
     # -- continuous-time pieces ------------------------------------------------------------------
+    def kernel_constants(self) -> np.ndarray | None:
+        """The serial-chain constants of :func:`models.fast.chain.chain_constants` as the kernels take them
+        (1, len), or None when the arm is not a chain of hinge joints (computed once)."""
+        if not hasattr(self, "_kernel_constants"):
+            from models.fast.chain import chain_constants
+
+            K = chain_constants(self)
+            self._kernel_constants = None if K is None else K.reshape(1, -1)
+        return self._kernel_constants
+
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """M(q) [kg m^2] (armature included), (n, n), symmetric: Pinocchio's ``crba``."""
         if self._fast:

@@ -67,3 +67,18 @@ def _stable_rows(rows_or_folder) -> list[dict]:  # noqa: ANN001 - rows, or a stu
 def stable_rows():
     """The function that makes result rows comparable across runs and engines (see ``_stable_rows``)."""
     return _stable_rows
+
+
+def as_python(monkeypatch, *modules) -> None:  # noqa: ANN001
+    """Run every kernel of ``modules`` from its Python source (numba's ``py_func``) for the test, so that a
+    kernel they call can be replaced with ``monkeypatch.setattr(module, name, ...)`` (fault injection):
+    a compiled kernel calls the compiled callees it was built with; a Python one looks its names up."""
+    for mod in modules:
+        for name, obj in list(vars(mod).items()):
+            py = getattr(obj, "py_func", None)
+            if py is not None and callable(py):
+                monkeypatch.setattr(mod, name, py)
+
+
+MPC_KERNELS = ("controllers.mpc.sample", "controllers.mpc.optimisers", "controllers.mpc.prediction")
+"""The MPC's kernel modules whose dispatchers :func:`as_python` swaps for fault injection."""

@@ -12,8 +12,8 @@ from controllers.base import Diagnostics, Reference
 from controllers.ctc import CtcPid2dofConfig, CtcPidConfig
 from controllers.mpc import MpcConfig
 from controllers.registry import ALGORITHMS, make_config
-from models.errors import ConfigError
 from models.eddm.params import LumpedParams
+from models.errors import ConfigError
 
 CONFIGS = (MpcConfig, CtcPidConfig, CtcPid2dofConfig, Scenario, LumpedParams, Diagnostics, Reference)
 

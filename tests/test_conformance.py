@@ -7,8 +7,8 @@ import pytest
 
 from bench.runner import RunSpec, run
 from bench.scenarios import Scenario
-from controllers.ctc import SetpointPrefilter
 from controllers.registry import PREDICTIVE, algorithms, entry
+from tests.reference import SetpointPrefilter
 
 PAPER = ("mpc-no", "mpc-npln", "mpc-npla", "ctc-pid", "ctc-pid2dof")
 ROBOTS = ("eddm", "menagerie:franka_emika_panda", "menagerie:universal_robots_ur5e")

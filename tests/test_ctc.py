@@ -18,7 +18,6 @@ from controllers.ctc import (
     CtcPid2dof,
     CtcPid2dofConfig,
     CtcPidConfig,
-    SetpointPrefilter,
     triple_pole_gains,
 )
 from models.eddm.analytic import (
@@ -29,8 +28,8 @@ from models.eddm.analytic import (
     gravity,
     mass_matrix,
 )
-from models.errors import ConfigError
 from models.eddm.params import NOMINAL
+from models.errors import ConfigError
 
 Q_REF = np.array([0.6, 1.0])  # [rad] a pose with non-trivial gravity and coupling
 
@@ -249,16 +248,39 @@ def test_coulomb_compensation_signs():
     ] == pytest.approx(7.17)
 
 
+class KernelPrefilter:
+    """The prefilter kernel of controllers.ctc.kernels on a workspace of its own (2 joints)."""
+
+    def __init__(self, t_f: float, Tc: float) -> None:
+        from controllers.ctc import kernels as kc
+
+        self.kc, self.lay = kc, kc.Layout(2)
+        self.W = np.zeros(self.lay.size)
+        self.a = math.exp(-Tc / t_f)
+        self.W[self.lay.scalars + kc.S_POLE] = self.a
+        self.W[self.lay.scalars + kc.S_INV_TF] = 1.0 / t_f
+        self.W[self.lay.scalars + kc.S_FEEDFORWARD] = 1.0
+
+    def reset(self, r0) -> None:
+        self.W[self.lay.block(self.kc.FILTER)] = r0
+
+    def step(self, r):
+        f, rd, rdd = np.empty(2), np.empty(2), np.empty(2)
+        self.kc.prefilter(self.W, 2, np.asarray(r, dtype=float), f, rd, rdd)
+        return f, rd, rdd
+
+
 def _pf_step(pf, r):
     """The prefilter's (r_f, rd_f, rdd_f) at one sample, flattened to (rf1, rf2, rdf1, rdf2, rddf1, rddf2)."""
     f, fd, fdd = pf.step(list(r))
-    return (*f, *fd, *fdd)
+    return (*(float(v) for v in f), *(float(v) for v in fd), *(float(v) for v in fdd))
 
 
 def test_prefilter_matches_exact_discretisation():
-    """The prefilter equals the zero-order-hold equivalent of 1/(T_F s + 1) and the continuous response."""
+    """The prefilter kernel equals the zero-order-hold equivalent of 1/(T_F s + 1) and the continuous
+    response."""
     t_f, Tc = 0.15, 0.005
-    pf = SetpointPrefilter(t_f, Tc)
+    pf = KernelPrefilter(t_f, Tc)
     num, den, _ = signal.cont2discrete(([1.0], [t_f, 1.0]), Tc, method="zoh")
     # The zero-order-hold equivalent is (1 - a) / (z - a).
     np.testing.assert_allclose(den, [1.0, -pf.a], rtol=1e-12)
@@ -287,7 +309,7 @@ def test_prefilter_matches_exact_discretisation():
 def test_prefilter_feedforward_is_consistent():
     """rdd_f = -rd_f / T_F, and the filtered position advances by the integral of the velocity."""
     t_f, Tc = 0.15, 0.005
-    pf = SetpointPrefilter(t_f, Tc)
+    pf = KernelPrefilter(t_f, Tc)
     pf.reset((0.0, 0.0))
     rows = [_pf_step(pf, (1.13, 1.10)) for _ in range(200)]
     a = math.exp(-Tc / t_f)
@@ -307,12 +329,12 @@ def test_2dof_is_ctcpid_on_filtered_reference():
     cfg2 = CtcPid2dofConfig(alpha=(16.0, 16.0), t_f=0.15)
     two = CtcPid2dof(cfg2, Tc=0.005)
     one = CtcPid(CtcPidConfig(alpha=cfg2.alpha), Tc=0.005)
-    pf = SetpointPrefilter(cfg2.t_f, 0.005)
+    pf = KernelPrefilter(cfg2.t_f, 0.005)
     x0 = np.array([0.2, -0.3, 0.0, 0.0])
     two.reset(x0)
     one.reset(x0)
     pf.reset(x0[:2])
-    assert two.prefilter.state == (0.2, -0.3)
+    assert tuple(two.prefilter_state) == (0.2, -0.3)
     rng = np.random.default_rng(3)
     for _ in range(30):
         x = x0 + rng.normal(0, 0.01, 4)

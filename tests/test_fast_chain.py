@@ -1,10 +1,11 @@
-"""The compiled chain kernels (models/fast/chain.py, chain_derivatives.py) equal Pinocchio and EulerModel.
+"""The compiled chain kernels (models/fast/chain.py, chain_derivatives.py) against Pinocchio.
 
 - :func:`models.fast.chain.aba` equals ``pinocchio.aba`` on every arm;
 - :func:`models.fast.chain_derivatives.accel_derivatives` equals
   :meth:`models.pinocchio_model.PinocchioModel.accel_derivatives` (``computeABADerivatives``);
-- :class:`models.fast.chain.CompiledChainModel` equals :class:`models.robot.EulerModel` on the
-  same PinocchioModel: free trajectory, rollout, prediction, Jacobians, rollout with sensitivities.
+- the Euler model (3) the MPC runs on (steps, free trajectory, prediction, Jacobians, rollout with
+  sensitivities, :mod:`models.fast.model`) equals explicit Euler of Pinocchio's forward dynamics, its
+  derivatives, and central differences.
 
 Matrices are compared relative to their largest entry.
 """
@@ -120,13 +121,14 @@ def test_accel_derivatives_on_rx_unaligned_and_ry_joints(tmp_path):
     _check_derivatives(_skew(tmp_path), 100, np.random.default_rng(3))
 
 
-def _models(robot):
-    from models.fast import compiled_model
-    from models.fast.chain import CompiledChainModel
+T = 0.001  # [s]
 
-    fast, ref = compiled_model(robot, 0.001), robot.discrete(0.001)
-    assert isinstance(fast, CompiledChainModel)
-    return fast, ref
+
+def _euler(robot, x, u, v):
+    """One Euler step (3) of Pinocchio's forward dynamics (viscous friction only), v added: (2n,)."""
+    n = robot.n
+    a = robot.forward_dynamics(x[:n], x[n:], u, coulomb=False)
+    return np.concatenate([x[:n] + T * x[n:], x[n:] + T * a]) + v
 
 
 def _close(got, want, tol=1e-12):
@@ -135,58 +137,90 @@ def _close(got, want, tol=1e-12):
     np.testing.assert_allclose(got, want, rtol=0, atol=tol * max(np.abs(want).max(), 1e-300))
 
 
-def test_compiled_chain_model_equals_the_generic_euler_model(menagerie):
-    """Free trajectory (13), rollout and prediction of the Panda equal models.robot.EulerModel's to 1e-12."""
+def test_the_chain_euler_model_equals_pinocchios(menagerie):
+    """One step, the free trajectory (13) and the prediction (11) of the Panda equal explicit Euler of
+    pinocchio's forward dynamics to 1e-12."""
+    from models.fast import model
+
     robot = _arm("franka_emika_panda")
-    fast, ref = _models(robot)
+    P, n = robot.kernel_constants(), robot.n
     rng = np.random.default_rng(1)
     for _ in range(10):
-        x = np.concatenate([rng.uniform(-1.0, 1.0, 7), rng.uniform(-1.0, 1.0, 7)])
-        u = rng.uniform(-0.3, 0.3, 7) * robot.u_max
-        v = rng.uniform(-1e-5, 1e-5, 14)
-        U = rng.uniform(-0.3, 0.3, (30, 7)) * robot.u_max
-        tol = {"rtol": 0, "atol": 1e-12}
-        np.testing.assert_allclose(fast.free_trajectory(x, u, v, 90), ref.free_trajectory(x, u, v, 90), **tol)
-        np.testing.assert_allclose(fast.rollout(x, U, v), ref.rollout(x, U, v), **tol)
-        np.testing.assert_allclose(fast.f(x, u), ref.f(x, u), **tol)
-        us = [tuple(r) for r in U]
-        np.testing.assert_allclose(fast.predict(x, us, v, 3), ref.predict(x, us, v, 3), **tol)
+        x = np.concatenate([rng.uniform(-1.0, 1.0, n), rng.uniform(-1.0, 1.0, n)])
+        u = rng.uniform(-0.3, 0.3, n) * robot.u_max
+        v = rng.uniform(-1e-5, 1e-5, 2 * n)
+        U = rng.uniform(-0.3, 0.3, (30, n)) * robot.u_max
+        f = np.empty(2 * n)
+        model.f_into(P, n, T, x, u, f)
+        _close(f, _euler(robot, x, u, np.zeros(2 * n)))
+        out = np.empty(n * 30)
+        model.free_into(P, n, T, x, u, v, 30, out, 0)
+        xs, want = x, []
+        for _ in range(30):
+            xs = _euler(robot, xs, u, v)
+            want.append(xs[:n])
+        _close(out, np.ravel(want))
+        model.predict_into(P, n, T, x, U, v, 3, out)
+        xs, want = x, []
+        for p in range(30):
+            xs = _euler(robot, xs, U[min(p, 2)] if p < 3 else U[-1], v)
+            want.append(xs[:n])
+        _close(out, np.ravel(want))
 
 
 @pytest.mark.parametrize("arm", ["franka_emika_panda", "universal_robots_ur10e"])
-def test_compiled_jacobians_equal_the_generic_ones(menagerie, arm):
-    """A (19) and B (20) at 20 random states and torques equal the generic model's (Pinocchio) to 1e-12."""
+def test_chain_jacobians_equal_pinocchios_derivatives(menagerie, arm):
+    """A (19) and B (20) at 20 random states and torques equal I + T [[0, I], [da/dq, da/dqd]] and
+    [0; T M^-1] from Pinocchio's computeABADerivatives to 1e-12."""
+    from models.fast import model
+
     robot = _arm(arm)
-    fast, ref = _models(robot)
-    n = robot.n
+    P, n = robot.kernel_constants(), robot.n
     rng = np.random.default_rng(4)
     for q, qd, u in _states(robot, rng, 20):
         x = np.concatenate([q, qd])
-        A, B = fast.jacobians(x, u)
-        A_ref, B_ref = ref.jacobians(x, u)
-        _close(A, A_ref)
-        _close(B, B_ref)
+        A, B = np.empty((2 * n, 2 * n)), np.empty((2 * n, n))
+        model.jacobians_into(P, n, T, x, u, A, B)
+        _, dq, dv, Minv = robot.accel_derivatives(q, qd, u)
+        I = np.eye(n)
+        A_ref = np.block([[I, T * I], [T * dq, I + T * dv]])
+        B_ref = np.vstack([np.zeros((n, n)), T * Minv])
+        tol = max(1e-12, 10.0 * np.linalg.cond(robot.mass_matrix(q)) * EPS)
+        _close(A, A_ref, tol)
+        _close(B, B_ref, tol)
         assert np.all(B[:n] == 0.0)
 
 
 @pytest.mark.parametrize("arm", ["franka_emika_panda", "universal_robots_ur10e"])
 @pytest.mark.parametrize(("d", "Nu"), [(0, 1), (0, 2), (1, 1), (1, 2), (2, 3)])
-def test_compiled_rollout_sens_equals_the_generic_one(menagerie, arm, d, Nu):
-    """Y and J = dY/dz along (11) equal EulerModel.rollout_sens to 1e-12: delay d, control horizon Nu,
-    the disturbance v, N = 90 and N = 3 (fewer samples than d + Nu), inputs as tuples or an array."""
+def test_chain_rollout_sens_is_the_prediction_and_its_derivative(menagerie, arm, d, Nu):
+    """Y along (11) equals the prediction to 1e-12 and J = dY/dz central differences of it (1e-6 of its
+    largest entry): delay d, control horizon Nu, the disturbance v, N = 90 and N = 3 (fewer samples than
+    d + Nu); nothing before the delay depends on z."""
+    from models.fast import model
+
     robot = _arm(arm)
-    fast, ref = _models(robot)
-    n = robot.n
+    P, n = robot.kernel_constants(), robot.n
     rng = np.random.default_rng(10 * d + Nu)
     for N in (90, 3):
         x = np.concatenate([rng.uniform(-1.0, 1.0, n), rng.uniform(-1.0, 1.0, n)])
-        us = [tuple(r) for r in rng.uniform(-0.3, 0.3, (N, n)) * robot.u_max]
+        base = rng.uniform(-0.3, 0.3, (N, n)) * robot.u_max
         v = rng.uniform(-1e-4, 1e-4, 2 * n)
-        Y_ref, J_ref = ref.rollout_sens(x, us, v, d, Nu)
-        for inputs in (us, np.array(us)):
-            Y, J = fast.rollout_sens(x, inputs, v, d, Nu)
-            _close(Y, Y_ref)
-            _close(J, J_ref)
-            assert np.all(J[: n * d] == 0.0), "nothing before the delay depends on z"
-        # v enters Y (and the states the sensitivities are taken at), so the test sees it.
-        assert np.abs(fast.rollout_sens(x, us, np.zeros(2 * n), d, Nu)[0] - Y_ref).max() > 1e-9
+
+        def torques(z, base=base, N=N):
+            dec = base[min(d, N - 1)] + np.cumsum(z.reshape(Nu, n), axis=0)
+            return np.array([base[p] if p < d else dec[min(p - d, Nu - 1)] for p in range(N)])
+
+        def predict(z, N=N, x=x, v=v, torques=torques):
+            Y = np.empty(n * N)
+            model.predict_into(P, n, T, x, torques(z), v, N, Y)
+            return Y
+
+        z = rng.uniform(-1.0, 1.0, n * Nu)
+        Y, J = np.empty(n * N), np.empty((n * N, n * Nu))
+        model.sens_into(P, n, T, x, torques(z), v, d, Nu, Y, J, np.empty(4 * n * Nu))
+        _close(Y, predict(z))
+        h = 1e-4
+        Jf = np.column_stack([(predict(z + h * e) - predict(z - h * e)) / (2 * h) for e in np.eye(n * Nu)])
+        _close(J, Jf, 1e-6)
+        assert np.all(J[: n * d] == 0.0), "nothing before the delay depends on z"

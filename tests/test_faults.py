@@ -20,8 +20,8 @@ import controllers.qp as qp
 from bench.cli import build_parser, main, spec_from_args
 from bench.runner import RunSpec, run
 from bench.scenarios import Scenario
-from models.eddm.analytic import EddmModel
 from models.plants import MujocoPlant, PlantError
+from tests.conftest import as_python
 
 FAULTS = {
     "raise": "injected QP failure",
@@ -50,11 +50,10 @@ def _broken_solve(original, fault):
 
 def _every_qp_to_the_backend(monkeypatch):  # noqa: ANN001, ANN202
     """Send every QP to the backend: the compiled MPC-NPLn answers QPs whose unconstrained minimiser is
-    strictly feasible itself (ProxsuiteDense._interior, the fused kernel), which a broken backend's
-    fault would never reach."""
-    from controllers.mpc.controller import MpcController
+    strictly feasible in its kernel, which a broken backend's fault would never reach."""
+    from controllers.mpc.engine import StepEngine
 
-    monkeypatch.setattr(MpcController, "interior_qp", False)
+    monkeypatch.setattr(StepEngine, "interior_answers", False)
 
 
 def _assert_torques_sane(result):
@@ -112,16 +111,23 @@ def test_degraded_run_exits_0_and_says_so(monkeypatch, capsys):
     assert doc["status"] == "degraded" and doc["fallbacks"] == 500 and "injected" in doc["reason"]
 
 
+def _python_mpc_kernels(monkeypatch):  # noqa: ANN001, ANN202
+    """The MPC's kernels from their Python source, so that a kernel they call can be replaced."""
+    from controllers.mpc import optimisers, prediction, sample
+
+    as_python(monkeypatch, sample, optimisers, prediction)
+
+
 @pytest.mark.parametrize("algo", ["mpc-npln", "mpc-npla"])
 def test_nan_jacobian_leaves_only_the_hold_and_is_unstable(monkeypatch, algo):
     """NaN Jacobians: every optimiser fails, every torque is a hold of u(k-1), the arm does not track."""
-    original = EddmModel.jacobians
+    _python_mpc_kernels(monkeypatch)
 
-    def nan_jacobians(self, x, u):  # noqa: ANN001, ANN202
-        A, B = original(self, x, u)
-        return np.full_like(A, np.nan), np.full_like(B, np.nan)
+    def nan_jacobians(P, n, T, x, u, A, B):  # noqa: ANN001, ANN202
+        A[:] = np.nan
+        B[:] = np.nan
 
-    monkeypatch.setattr(EddmModel, "jacobians", nan_jacobians)
+    monkeypatch.setattr("controllers.mpc.prediction.jacobians_into", nan_jacobians)
     result = run(RunSpec.make(algo, Scenario(dist="Cf+Zu"), solver="proxsuite"))
     n = result.metrics["samples"]
     assert result.status == "unstable", (result.status, result.reason)
@@ -132,13 +138,16 @@ def test_nan_jacobian_leaves_only_the_hold_and_is_unstable(monkeypatch, algo):
 
 def test_nan_sensitivities_send_mpc_no_down_the_chain(monkeypatch):
     """MPC-NO with NaN prediction sensitivities: its QP data are not finite, MPC-NPLn answers; degraded."""
-    original = EddmModel.rollout_sens
+    _python_mpc_kernels(monkeypatch)
+    from controllers.mpc import prediction
 
-    def nan_sens(self, *args, **kwargs):  # noqa: ANN002, ANN003, ANN202
-        Y, J = original(self, *args, **kwargs)
-        return Y, np.full_like(J, np.nan)
+    original = prediction.outputs_sens
 
-    monkeypatch.setattr(EddmModel, "rollout_sens", nan_sens)
+    def nan_sens(P, T, F, I, z, Y, J):  # noqa: ANN001, ANN202
+        original(P, T, F, I, z, Y, J)
+        J[:] = np.nan
+
+    monkeypatch.setattr("controllers.mpc.optimisers.outputs_sens", nan_sens)
     result = run(RunSpec.make("mpc-no", Scenario(dist="Cf+Zu")))
     assert result.status == "degraded" and "mpc-npln: mpc-no failed" in result.reason
     assert result.metrics["fallbacks"] == result.metrics["samples"]

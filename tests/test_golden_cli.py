@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from bench.paper import golden
 from bench.cli import main
+from bench.paper import golden
 from bench.results import COLUMNS, ResultsFile
 
 

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from models.eddm import analytic as dynamics
-from models.errors import ConfigError, EddmError
 from models.eddm.mjcf import (
     DEFAULT_PAYLOAD_DISTANCE,
     MODEL_PATH,
@@ -20,6 +19,7 @@ from models.eddm.mjcf import (
     physical_from_lumped,
 )
 from models.eddm.params import GRAVITY, NOMINAL, P1, LumpedParams, with_payload
+from models.errors import ConfigError, EddmError
 
 _D = mujoco.mjtDisableBit
 _LUMPED = ("p1", "p2", "p3", "p4", "p5")

@@ -1,4 +1,4 @@
-"""Properties of the MPC controllers (controllers/mpc.py, controllers/qp.py) against analytic truth."""
+"""Properties of the MPC controllers (controllers/mpc/) against analytic truth and tests/reference.py."""
 
 from __future__ import annotations
 
@@ -11,23 +11,30 @@ from hypothesis import strategies as st
 from scipy.optimize import linprog, minimize
 
 from controllers.base import Reference
-from controllers.mpc import (
-    MpcConfig,
-    MpcNO,
-    MpcNPLa,
-    MpcNPLn,
-    dynamic_matrix,
-    step_response,
-    step_response_recursive,
-)
+from controllers.mpc import MpcConfig, MpcNO, MpcNPLa, MpcNPLn
 from controllers.qp import QpSolution, QpSolveError
-from models.eddm.analytic import EddmModel, augment_delay
-from models.errors import ConfigError
 from models.eddm.params import NOMINAL
+from models.errors import ConfigError
+from models.fast import eddm as fe
+from tests import reference
 
 TC = 0.005  # [s]
 TP = 1e-4  # [s] plant integration step (§3.1)
 U_MAX = np.array(NOMINAL.u_max)  # [N m]
+P = fe.params_array(NOMINAL)
+"""The EDDM's kernel constants."""
+
+
+def model_step(x, u, T: float = TC):
+    """The kernels' Euler model (3) of period T (viscous friction only): the state one period later."""
+    return np.array(fe.step(P, T, x[0], x[1], x[2], x[3], u[0], u[1]))
+
+
+def jacobians(x, u, T: float = TC):
+    """The kernels' Jacobians (20) of (3): A (4, 4), B (4, 2)."""
+    A, B = np.empty((4, 4)), np.empty((4, 2))
+    fe.jacobians_into(P, T, x[0], x[1], x[2], x[3], u[0], u[1], A, B)
+    return A, B
 
 
 # -- helpers ---------------------------------------------------------------------------------------
@@ -47,7 +54,6 @@ class EulerPlant:
     """The analytic model integrated at Tp = 0.1 ms with an optional constant extra torque [N m]."""
 
     def __init__(self, x0, tau=(0.0, 0.0)) -> None:
-        self.model = EddmModel(NOMINAL, TP)
         self.x = tuple(float(a) for a in x0)
         self.tau = tau
 
@@ -55,7 +61,7 @@ class EulerPlant:
         q1, q2, w1, w2 = self.x
         u1, u2 = float(u[0]) + self.tau[0], float(u[1]) + self.tau[1]
         for _ in range(round(TC / TP)):
-            q1, q2, w1, w2 = self.model.step(q1, q2, w1, w2, u1, u2)
+            q1, q2, w1, w2 = fe.step(P, TP, q1, q2, w1, w2, u1, u2)
         self.x = (q1, q2, w1, w2)
         return np.array(self.x)
 
@@ -82,13 +88,15 @@ def closed_loop(ctrl, q_ref: np.ndarray, tau=(0.0, 0.0), loop_delay: int = 0, x0
 
 
 def true_cost(x, u_prev, dU, ref_q, cfg: MpcConfig, v=(0.0, 0.0, 0.0, 0.0)) -> float:
-    """The cost (7) of increments dU with the nonlinear prediction (11)-(12), delay 0 (test-only)."""
-    model = EddmModel(NOMINAL, TC)
+    """The cost (7) of increments dU with the nonlinear prediction (11)-(12) of tests/reference.py, delay 0."""
     N, Nu = cfg.N, cfg.Nu
     U = np.asarray(u_prev) + np.cumsum(np.asarray(dU).reshape(Nu, 2), axis=0)
     U_full = np.vstack([U, np.repeat(U[-1:], N - Nu, axis=0)])
-    Y = model.rollout(x, U_full, v)[:, :2]
-    e = (ref_q[1 : N + 1] - Y).ravel()
+    xs, Y = np.asarray(x, dtype=float), []
+    for u in U_full:
+        xs = reference.eddm_f(xs, u, TC) + np.asarray(v)
+        Y.append(xs[:2])
+    e = (ref_q[1 : N + 1] - np.array(Y)).ravel()
     return float(e @ (np.tile(cfg.psi, N) * e) + np.asarray(dU) @ (np.tile(cfg.lam, Nu) * np.asarray(dU)))
 
 
@@ -154,27 +162,41 @@ def test_output_limits_must_be_ordered():
 
 
 # -- the dynamic matrix ----------------------------------------------------------------------------
-@pytest.mark.parametrize("seed", range(5))
-def test_dynamic_matrix_recursion_equals_power_series_and_step_response(seed):
-    """M from (29) equals the power series (21)-(22) and the simulated step response of (19)."""
-    rng = np.random.default_rng(seed)
-    model = EddmModel(NOMINAL, TC)
-    x, u_prev, _ = random_instance(rng)
-    A, B = model.jacobians(x, u_prev)
-    N, Nu = 18, 3
-    S29 = step_response_recursive(A, B, N)
-    S22 = np.array([(sum(np.linalg.matrix_power(A, j) for j in range(i)) @ B)[:2] for i in range(1, N + 1)])
-    S = step_response(A, B, N)
-    np.testing.assert_allclose(S29, S22, rtol=1e-12, atol=1e-18)
-    np.testing.assert_allclose(S, S29, rtol=1e-12, atol=1e-18)
-    M = dynamic_matrix(S, Nu)
-    # Column block j: a unit increment of input i at move j, held to the end of the horizon.
-    for j in range(Nu):
+def _workspace_M(ctrl):
+    """The dynamic matrix M (21) of the controller's last linearisation (its workspace)."""
+    pb = ctrl.problem
+    return ctrl.engine.workspace.view("M", (pb.n * pb.N, pb.nv)).copy()
+
+
+def test_jacobians_equal_finite_differences_of_the_reference_model():
+    """The kernels' A, B (20) of the Euler model (3) equal central differences of tests/reference.py's."""
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        x, u, _ = random_instance(rng)
+        A, B = jacobians(x, u)
+        Af, Bf = reference.jacobians_fd(lambda xx, uu: reference.eddm_f(xx, uu, TC), x, u)
+        np.testing.assert_allclose(A, Af, rtol=0, atol=1e-7)
+        np.testing.assert_allclose(B, Bf, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("d", [0, 1, 3])
+@pytest.mark.parametrize("Nu", [1, 3])
+def test_controller_dynamic_matrix_is_the_definition(d, Nu):
+    """The controller's M equals (21)-(22) built from matrix powers of the delay-augmented (32) A, B at
+    (x(k), the torque acting now), to 1e-12; and a simulated unit step of each move gives its column."""
+    ctrl = MpcNPLa(MpcConfig(Nu=Nu, delay=d))
+    x = np.array([0.4, 1.2, 0.5, -1.0])
+    ctrl.reset(x, np.array([20.0, 3.0]))
+    ctrl.step(x, constant_ref((0.5, 1.0), ctrl.horizon))
+    A, B = reference.augment_delay(*jacobians(x, (20.0, 3.0)), d)
+    M = reference.dynamic_matrix(reference.step_response(A, B, 18, 2), Nu)
+    np.testing.assert_allclose(_workspace_M(ctrl), M, rtol=1e-12, atol=1e-18)
+    for j in range(Nu):  # column block j: a unit increment of input i at move j, held to the end
         for i in range(2):
-            dx = np.zeros(4)
+            dx = np.zeros(len(A))
             du = np.zeros(2)
             y = []
-            for p in range(N):
+            for p in range(18):
                 if p == j:
                     du[i] = 1.0
                 dx = A @ dx + B @ du
@@ -182,27 +204,21 @@ def test_dynamic_matrix_recursion_equals_power_series_and_step_response(seed):
             np.testing.assert_allclose(M[:, 2 * j + i], np.ravel(y), rtol=1e-12, atol=1e-18)
 
 
-def test_controller_dynamic_matrix_matches_the_reference_construction():
-    """The controller's in-place M equals dynamic_matrix(step_response_recursive(A, B)) at x(k), u(k-1)."""
-    ctrl = MpcNPLa(MpcConfig(Nu=3))
-    x = np.array([0.4, 1.2, 0.5, -1.0])
-    ctrl.reset(x, np.array([20.0, 3.0]))
-    ctrl.step(x, constant_ref((0.5, 1.0), ctrl.horizon))
-    A, B = EddmModel(NOMINAL, TC).jacobians(x, (20.0, 3.0))
-    M = dynamic_matrix(step_response_recursive(A, B, 18), 3)
-    np.testing.assert_allclose(ctrl.prediction.M, M, rtol=1e-12, atol=1e-18)
-
-
 @pytest.mark.parametrize("d", [1, 2, 3])
 def test_delay_augmented_dynamic_matrix_is_the_shifted_one(d):
-    """With delay d the first d + 1 output blocks of M (32) are zero and the rest is M shifted by d."""
-    A, B = EddmModel(NOMINAL, TC).jacobians([0.3, 0.9, 0.2, -0.4], [15.0, 1.0])
-    N = 18
-    S0 = step_response(A, B, N)
-    Sd = step_response(*augment_delay(A, B, d), N)
+    """With delay d the first d + 1 output blocks of the controller's M (32) are zero and the rest is the
+    undelayed M shifted by d (same state and torque history)."""
+    Ms = []
+    for delay in (0, d):
+        ctrl = MpcNPLa(MpcConfig(delay=delay))
+        x = np.array([0.3, 0.9, 0.2, -0.4])
+        ctrl.reset(x, np.array([15.0, 1.0]))
+        ctrl.step(x, constant_ref((0.3, 0.9), ctrl.horizon))
+        Ms.append(_workspace_M(ctrl)[:, :2].reshape(18, 2, 2))
+    S0, Sd = Ms
     assert np.all(Sd[: d + 1] == 0.0)  # C B = 0 for Euler, plus d samples of delay
     assert np.abs(Sd[d + 1]).min() > 0.0
-    np.testing.assert_allclose(Sd[d:], S0[: N - d], rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(Sd[d + 1 :], S0[1 : 18 - d], rtol=1e-12, atol=1e-18)
 
 
 # -- NPLa vs NPLn vs NO ----------------------------------------------------------------------------
@@ -334,22 +350,28 @@ def test_no_matches_slsqp_and_is_never_worse_than_npln():
 
 
 def test_no_sensitivities_equal_finite_differences():
-    """MPC-NO's fused sensitivity dY/dU equals central finite differences of its nonlinear prediction."""
+    """MPC-NO's sensitivity kernel dY/dU equals central finite differences of its nonlinear prediction."""
+    from controllers.mpc import prediction as kp
+
     for d, Nu in ((0, 2), (1, 3), (3, 1)):
         ctrl = MpcNO(MpcConfig(delay=d, Nu=Nu))
         x = np.array([0.3, 0.8, 1.0, -2.0])
         ctrl.reset(x, np.array([30.0, 2.0]))
         ctrl.step(x, constant_ref((0.4, 0.9), ctrl.horizon))
-        prob = ctrl.last_problem
-        prob.v = (1e-4, 2e-4, -1e-3, 3e-3)
-        pred = ctrl.prediction
+        e = ctrl.engine
+        e.workspace.view("v")[:] = (1e-4, 2e-4, -1e-3, 3e-3)
         z = np.random.default_rng(1).standard_normal(2 * Nu) * 5.0
-        Y, J = pred.outputs_sens(prob, z)
-        np.testing.assert_allclose(Y, pred.outputs(prob, z), rtol=0, atol=1e-14)
+
+        def outputs(zz, e=e):
+            Y = np.empty(2 * 18)
+            kp.outputs(e.P, TC, e.F, e.I, zz, Y)
+            return Y
+
+        Y, J = np.empty(2 * 18), np.empty((2 * 18, 2 * Nu))
+        kp.outputs_sens(e.P, TC, e.F, e.I, z, Y, J)
+        np.testing.assert_allclose(Y, outputs(z), rtol=0, atol=1e-14)
         h = 1e-4
-        Jf = np.column_stack(
-            [(pred.outputs(prob, z + h * e) - pred.outputs(prob, z - h * e)) / (2 * h) for e in np.eye(2 * Nu)]
-        )
+        Jf = np.column_stack([(outputs(z + h * c) - outputs(z - h * c)) / (2 * h) for c in np.eye(2 * Nu)])
         np.testing.assert_allclose(J, Jf, rtol=0, atol=1e-9 * np.abs(J).max())
 
 
@@ -388,7 +410,6 @@ def test_delay_aware_prediction_is_exact_on_the_model_plant(cls, d):
     """With plant = model (3) and a d-sample loop delay, v(k) = 0 and y(k+1..k+d+1|k) equal q exactly."""
     # Those outputs depend only on x(k) and the committed torques: any timing slip (ASSUMPTIONS.md
     # §4) between the controller's torque history and the loop would show here.
-    model = EddmModel(NOMINAL, TC)
     q_ref = cubic(np.arange(120) * TC)
     ctrl = cls(MpcConfig(delay=d))
     N = ctrl.horizon
@@ -402,7 +423,7 @@ def test_delay_aware_prediction_is_exact_on_the_model_plant(cls, d):
         assert k == 0 or max(map(abs, ctrl.last_problem.v)) == 0.0
         preds.append(res.diagnostics.predicted[: d + 1])
         pending.append(res.u)
-        x = model.step(*x, *pending.pop(0))
+        x = model_step(x, pending.pop(0))
         qs.append(x[:2])
     qs = np.array(qs)
     for k in range(len(preds) - d):
@@ -421,10 +442,14 @@ def test_delay_aware_free_trajectory_uses_the_committed_torques():
     ctrl = MpcNPLa(MpcConfig(delay=d))
     x = np.array([0.2, 0.5, 0.3, -0.6])
     ctrl.reset(x, np.zeros(2))
-    ctrl.history.rows = [(0.0, 0.0), (10.0, 1.0), (20.0, -1.0), (30.0, 2.0)]  # acted, committed..., u(k-1)
+    ctrl.engine.hist[:] = [(0.0, 0.0), (10.0, 1.0), (20.0, -1.0), (30.0, 2.0)]  # acted, committed..., u(k-1)
     ctrl.step(x, constant_ref((0.2, 0.5), ctrl.horizon))
     U = np.array([(10.0, 1.0), (20.0, -1.0)] + [(30.0, 2.0)] * (ctrl.horizon - 2))
-    Y = EddmModel(NOMINAL, TC).rollout(x, U)[:, :2].ravel()
+    xs, Y = x, []
+    for u in U:
+        xs = model_step(xs, u)
+        Y.append(xs[:2])
+    Y = np.ravel(Y)
     np.testing.assert_allclose(ctrl.last_problem.Y0, Y, rtol=0, atol=1e-14)
 
 
@@ -458,7 +483,11 @@ def test_constraints_hold(q, qd, u_frac, dq_ref, du_max, y_margin):
     kw = {"du_max": du_max}
     if y_margin is not None:
         # Limits around the free response keep the output constraints feasible (dU = 0 meets them).
-        Y0 = EddmModel(NOMINAL, TC).free_trajectory(x, u_prev, (0.0,) * 4, N)
+        xs, Y0 = x, []
+        for _ in range(N):
+            xs = model_step(xs, u_prev)
+            Y0.append(xs[:2])
+        Y0 = np.array(Y0)
         kw["y_max"] = tuple(Y0.max(axis=0) + y_margin)
         kw["y_min"] = tuple(Y0.min(axis=0) - y_margin)
     cfg = MpcConfig(**kw)
@@ -502,7 +531,7 @@ def test_output_limit_feasibility_check_agrees_with_linprog():
         ctrl = MpcNPLn(cfg)
         ctrl.reset(x, u_prev)
         res = ctrl.step(x, constant_ref(tuple(target), cfg.N))
-        M, Y0 = ctrl.prediction.M, ctrl.last_problem.Y0
+        M, Y0 = _workspace_M(ctrl), ctrl.last_problem.Y0
         L = np.kron(np.tril(np.ones((cfg.Nu, cfg.Nu))), np.eye(2))
         um, up = np.tile(U_MAX, cfg.Nu), np.tile(u_prev, cfg.Nu)
         A_ub = np.vstack([M, L, -L])
@@ -530,7 +559,7 @@ def test_npln_falls_back_to_npla_when_the_qp_fails(monkeypatch, broken):
     ref = constant_ref((1.5, 1.5), 18)
     ctrl = MpcNPLn(MpcConfig(solver="proxsuite"))
     ctrl.reset(x)
-    backend = ctrl.layout.qp_backend()
+    backend = ctrl.engine.backend
     monkeypatch.setattr(type(backend), "solve", broken if broken is _nan else staticmethod(broken))
     res = ctrl.step(x, ref)
     expected = MpcNPLa()
@@ -546,15 +575,24 @@ def test_no_falls_back_through_npln_npla_to_hold(monkeypatch):
     ref = constant_ref((1.5, 1.5), 18)
     ctrl = MpcNO(MpcConfig(solver="proxsuite"))
     ctrl.reset(x, np.array([250.0, -20.0]))  # clipped to the limits
-    monkeypatch.setattr(type(ctrl.layout.qp_backend()), "solve", staticmethod(_raise))
+    monkeypatch.setattr(type(ctrl.engine.backend), "solve", staticmethod(_raise))
     res = ctrl.step(x, ref)
     assert res.diagnostics.fallback.startswith("mpc-npla: mpc-no failed")
     assert "mpc-npln failed" in res.diagnostics.fallback
-    monkeypatch.setattr("controllers.mpc.controller.solve_npla", _raise)
+    import importlib
+
+    from tests.conftest import MPC_KERNELS, as_python
+
+    as_python(monkeypatch, *(importlib.import_module(m) for m in MPC_KERNELS))
+    monkeypatch.setattr("controllers.mpc.sample.npla", lambda F, I: 30)  # a non-finite NPLa
+    ctrl = MpcNO(MpcConfig(solver="proxsuite"))  # built on the Python kernels
+    ctrl.reset(x, np.array([250.0, -20.0]))
+    last = ctrl.engine.hist[-1].copy()
     res = ctrl.step(x, ref)
     assert res.diagnostics.fallback.startswith("hold u(k-1)")
-    assert res.diagnostics.status == "hold"
-    np.testing.assert_array_equal(res.u, ctrl.history.last)
+    assert "mpc-npla returned a non-finite torque" in res.diagnostics.fallback
+    assert res.diagnostics.status == "hold" and res.diagnostics.degraded
+    np.testing.assert_array_equal(res.u, last)
     assert np.all(np.isfinite(res.u)) and np.all(np.abs(res.u) <= U_MAX)
 
 
@@ -568,10 +606,12 @@ def test_non_finite_state_holds_the_last_torque():
 
 
 # -- other solvers, determinism --------------------------------------------------------------------
-@pytest.mark.parametrize("solver", ["daqp", "quadprog"])
-def test_qpsolvers_backends_agree_with_proxsuite(solver):
-    """MPC-NPLn on a qpsolvers backend gives proxsuite's torque to 1e-7 N m, constraints active or not."""
-    pytest.importorskip(solver)
+@pytest.mark.parametrize("solver", ["daqp", "quadprog", "goldfarb-idnani"])
+def test_qp_backends_agree_with_proxsuite(solver):
+    """MPC-NPLn on another QP backend (a qpsolvers one, or the compiled default) gives proxsuite's torque
+    to 1e-7 N m, constraints active or not."""
+    if solver != "goldfarb-idnani":
+        pytest.importorskip(solver)
     rng = np.random.default_rng(3)
     for _ in range(10):
         x, u_prev, target = random_instance(rng)

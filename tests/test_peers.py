@@ -41,9 +41,10 @@ from controllers.peers.casadi_mpc import (  # noqa: E402
 )
 from controllers.peers.lockstep import lockstep, record, windows  # noqa: E402
 from controllers.peers.problem import PeerConfig, Solved  # noqa: E402
-from models.eddm.analytic import EddmAnalytic, EddmModel  # noqa: E402
+from models.eddm.analytic import EddmAnalytic  # noqa: E402
 from models.eddm.params import NOMINAL  # noqa: E402
 from models.errors import ConfigError, EddmError  # noqa: E402
+from models.fast import eddm as fe  # noqa: E402
 
 TC = 0.005  # [s]
 TP = 1e-4  # [s] plant substep
@@ -111,14 +112,14 @@ class PinStandIn:
 
 # -- the CasADi model ------------------------------------------------------------------------------
 def test_eddm_euler_step_equals_the_analytic_model():
-    """The CasADi Euler step of the EDDM equals EddmModel.step (3) at random states and torques."""
+    """The CasADi Euler step of the EDDM equals the kernel's (3) at random states and torques."""
     f = euler_step_function(EddmAnalytic(), TC)
-    model = EddmModel(NOMINAL, TC)
+    P = fe.params_array(NOMINAL)
     rng = np.random.default_rng(0)
     for _ in range(200):
         x = rng.uniform([-np.pi, -np.pi, -5, -5], [np.pi, np.pi, 5, 5])
         u = rng.uniform(-200, 200, 2)
-        want = np.array(model.step(*x, *u))
+        want = np.array(fe.step(P, TC, *x, *u))
         np.testing.assert_allclose(np.asarray(f(x, u)).ravel(), want, rtol=0, atol=1e-12)
 
 
@@ -545,8 +546,16 @@ def test_panda_lockstep():
     x0 = np.concatenate([q0, np.zeros(7)])
     q = np.tile(q0 + 0.2, (20 + 11, 1))
     refs = windows(q, 10, 20)
-    plant = robot.discrete(TC)
-    xs = record(ours, lambda x, u: plant.f(x, u), x0, refs)
+    from models.fast import model as km
+
+    P = robot.kernel_constants()
+
+    def plant(x, u):  # the controllers' own Euler model (3) as the plant
+        out = np.empty(14)
+        km.f_into(P, 7, TC, np.asarray(x, dtype=float), np.asarray(u, dtype=float), out)
+        return out
+
+    xs = record(ours, plant, x0, refs)
     report = lockstep(ours, {"sqp": peer}, xs, refs)
     p = report.peers["sqp"]
     assert p.fallbacks == 0 and p.max_du < 1e-4 and p.max_cost_rel < 1e-6, (p.max_du, p.max_cost_rel)

@@ -82,17 +82,18 @@ def test_eddm_friction_and_limits_read_from_mjcf():
 
 
 def test_eddm_equals_analytic_model():
-    """M, C qd + g, the Euler step (3) and its Jacobians equal EddmAnalytic(NOMINAL) to 1e-12 relative."""
+    """M, C qd + g, the kernels' Euler step (3) and its Jacobians equal EddmAnalytic(NOMINAL)'s to 1e-12
+    relative (Pinocchio's model of eddm.xml as a chain, against the EDDM's own kernels)."""
     model, analytic = _eddm(), EddmAnalytic(NOMINAL)
-    ours, theirs = model.discrete(TC), analytic.discrete(TC)
+    ours, theirs = _kernel_euler(model), _kernel_euler(analytic)
     rng = np.random.default_rng(1)
     for _ in range(50):
         q, qd, u = rng.uniform(-math.pi, math.pi, 2), rng.uniform(-6.0, 6.0, 2), rng.uniform(-50.0, 50.0, 2)
         x = np.concatenate([q, qd])
         assert _rel(model.mass_matrix(q), analytic.mass_matrix(q)) < 1e-12
         assert _rel(model.bias(q, qd), analytic.bias(q, qd)) < 1e-12
-        assert _rel(ours.f(x, u), theirs.f(x, u)) < 1e-12
-        for mine, ref in zip(ours.jacobians(x, u), theirs.jacobians(x, u), strict=True):
+        assert _rel(ours[0](x, u), theirs[0](x, u)) < 1e-12
+        for mine, ref in zip(ours[1](x, u), theirs[1](x, u), strict=True):
             assert _rel(mine, ref) < 1e-12
         for mine, ref in zip(
             model.accel_derivatives(q, qd, u), analytic.accel_derivatives(q, qd, u), strict=True
@@ -178,16 +179,36 @@ def test_accel_derivatives_equal_finite_differences(robot):
         assert _rel(Minv, _fd(lambda z, q=q, qd=qd: model.forward_dynamics(q, qd, z), u)) < 1e-6
 
 
+def _kernel_euler(model):
+    """The kernels' Euler model (3) of ``model`` at TC (models.fast.model): f(x, u) and (A, B)(x, u)."""
+    from models.fast import model as km
+
+    P, n = model.kernel_constants(), model.n
+
+    def f(x, u):
+        out = np.empty(2 * n)
+        km.f_into(P, n, TC, np.asarray(x, dtype=float), np.asarray(u, dtype=float), out)
+        return out
+
+    def jac(x, u):
+        A, B = np.empty((2 * n, 2 * n)), np.empty((2 * n, n))
+        km.jacobians_into(P, n, TC, np.asarray(x, dtype=float), np.asarray(u, dtype=float), A, B)
+        return A, B
+
+    return f, jac
+
+
 @pytest.mark.parametrize("robot", [*ARMS, "eddm"])
 def test_discrete_jacobians_equal_finite_differences(robot):
-    """A = df/dx and B = df/du of the Euler model (3) equal central differences of f (1e-6 relative)."""
+    """A = df/dx and B = df/du of the kernels' Euler model (3) equal central differences of f (1e-6
+    relative), on every arm and Pinocchio's EDDM."""
     model = _eddm() if robot == "eddm" else _arm(robot)[0]
-    euler = model.discrete(TC)
+    f, jac = _kernel_euler(model)
     for q, qd, u in _states(model, seed=4, count=3):
         x = np.concatenate([q, qd])
-        A, B = euler.jacobians(x, u)
-        assert _rel(A, _fd(lambda z, u=u: euler.f(z, u), x)) < 1e-6
-        assert _rel(B, _fd(lambda z, x=x: euler.f(x, z), u)) < 1e-6
+        A, B = jac(x, u)
+        assert _rel(A, _fd(lambda z, u=u: f(z, u), x)) < 1e-6
+        assert _rel(B, _fd(lambda z, x=x: f(x, z), u)) < 1e-6
 
 
 def test_fast_path_equals_reference_path():

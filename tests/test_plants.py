@@ -111,17 +111,20 @@ def test_undamped_frictionless_mujoco_arm_conserves_energy() -> None:
 
 # -- the Euler plant is the paper's (3) -----------------------------------------------------
 def test_euler_plant_without_coulomb_equals_the_model_step() -> None:
-    """With Coulomb friction zero, one EulerPlant substep is bit-identical to EddmModel(params, Tp).step."""
+    """With Coulomb friction zero, one EulerPlant substep is bit-identical to the kernels' Euler model (3) at
+    Tp."""
+    from models.fast import eddm as fe
+
     params = P1.replace(fc1_pos=0.0, fc1_neg=0.0, fc2=0.0)
     plant = EulerPlant.eddm(params)
-    model = dynamics.EddmModel(params, 1e-4)
+    P = fe.params_array(params)
     rng = np.random.default_rng(3)
     for _ in range(100):
         x = rng.uniform(-2.0, 2.0, 4)
         u = rng.uniform(-10.0, 10.0, 2)
         plant.reset(x[:2], x[2:])
         plant.step(u, 1)
-        assert tuple(plant.state) == model.step(*x, *u)
+        assert tuple(plant.state) == fe.step(P, 1e-4, *x, *u)
 
 
 def test_euler_plant_step_follows_full_friction() -> None:

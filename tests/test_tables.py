@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from bench.paper.claims import check_claims
 from bench.paper import TABLES_PATH, paper_cells, paper_grid, paper_tables
+from bench.paper.claims import check_claims
 from bench.tables import format_csv, format_markdown
 from tests.conftest import SHARED_TABLES
 

@@ -11,8 +11,8 @@ import tempfile
 from collections import Counter
 from pathlib import Path
 
-from bench.paper.claims import check_claims
 from bench.paper import paper_grid
+from bench.paper.claims import check_claims
 from bench.results import ResultsFile, deterministic_rows
 from bench.runner import RunSpec
 from bench.sweep import RUNS_FILE, sweep

@@ -8,8 +8,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from bench.paper.claims import check_claims
 from bench.paper import PAPER_PLANTS, Cell, paper_cells
+from bench.paper.claims import check_claims
 from bench.results import Provenance, ResultsFile
 from bench.sweep import PROVENANCE_FILE, RUNS_FILE
 

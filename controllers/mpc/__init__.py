@@ -1,26 +1,14 @@
 """Nonlinear MPC of rigid arms (§2): MPC-NO (7), MPC-NPLn (23), MPC-NPLa (24)/(31), delay model (32).
 
-The pieces: ``config`` (MpcConfig), ``problem`` (the constant layout and one sample's problem),
-``estimator`` (v(k) of (9)), ``history`` (torques for the delay), ``prediction`` (free trajectory,
-linearisation, rollouts), ``dynamic_matrix`` ((21), (22), (29)), the optimisers ``npl`` and
-``no``, ``fallback`` (the chain) and ``controller`` (the three controllers). ``compiled`` is the
-same on the numba kernels of :mod:`models.fast` (``MpcConfig.kernel``): one kernel call per sample
-for the EDDM arm, the Python optimisers as its fallback chain.
+Python: ``config`` (MpcConfig), ``problem`` (the constant problem and one sample's data),
+``controller`` (the three controllers) and ``engine`` (their step: one kernel call per sample).
+Kernels, the only implementation of the mathematics: ``workspace`` (their packed arrays),
+``prediction`` (v(k), reference, free trajectory, linearisation, dynamic matrix, rollouts),
+``cost`` (the cost (7), its Hessian and gradient, soft limits, active set), ``optimisers``
+(NPLa, NPLn, the SQP of NO) and ``sample`` (one sample with its chain of fallbacks).
 """
 
 from controllers.mpc.config import NPLA_GAINS, MpcConfig
 from controllers.mpc.controller import MpcController, MpcNO, MpcNPLa, MpcNPLn
-from controllers.mpc.dynamic_matrix import StepResponse, dynamic_matrix, step_response, step_response_recursive
 
-__all__ = [
-    "NPLA_GAINS",
-    "MpcConfig",
-    "MpcController",
-    "MpcNO",
-    "MpcNPLa",
-    "MpcNPLn",
-    "StepResponse",
-    "dynamic_matrix",
-    "step_response",
-    "step_response_recursive",
-]
+__all__ = ["NPLA_GAINS", "MpcConfig", "MpcController", "MpcNO", "MpcNPLa", "MpcNPLn"]

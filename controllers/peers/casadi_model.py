@@ -3,7 +3,7 @@
 Two sources of the rigid-body model (1):
 
 - :class:`models.eddm.analytic.EddmAnalytic`: the paper's two-link model (33)-(36) with
-  ``C21 = +p3 sin(q2) qd1``, written in the same scalar form as ``EddmModel.step``;
+  ``C21 = +p3 sin(q2) qd1``, written in the same scalar form as the kernel :func:`models.fast.eddm.step`;
 - any object with a ``pin_model`` attribute (a ``pinocchio.Model``), and
   ``models.pinocchio_model.PinocchioModel``: a symbolic recursive Newton-Euler algorithm for the
   bias ``C(q, qd) qd + g(q)`` and a composite-rigid-body algorithm for ``M(q)`` (armature
@@ -127,7 +127,7 @@ def _eddm_terms(params: Any, q: Any, qd: Any) -> tuple[Any, Any]:
 
 
 def _eddm_accel(params: Any, q: Any, qd: Any, u: Any) -> Any:
-    """Accelerations of the viscous-only EDDM model, in the scalar form of ``EddmModel.step``."""
+    """Accelerations of the viscous-only EDDM model, in the scalar form of :func:`models.fast.eddm.step`."""
     ca = import_casadi()
     M, b = _eddm_terms(params, q, qd)
     r1 = u[0] - b[0] - params.fv1 * qd[0]

@@ -28,6 +28,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from controllers.base import Diagnostics, Reference, StepResult, check_config_keys
+from controllers.mpc.cost import cost
 from controllers.peers.casadi_model import euler_step_function, import_casadi, n_joints
 from models.errors import ConfigError, EddmError
 
@@ -279,7 +280,8 @@ class Formulation:
         lam_t = np.tile(self.lam, Nu)
         e = yref - Y
         residual = ca.vertcat(np.sqrt(psi_t) * e, np.sqrt(lam_t) * z)
-        f = ca.dot(psi_t * e, e) + ca.dot(lam_t * z, z)
+        # The MPC's own cost (7), its kernel's Python source on CasADi symbols: the same sums in the same order.
+        f = getattr(cost, "py_func", cost)(psi_t.tolist(), lam_t.tolist(), ca.vertsplit(e), ca.vertsplit(z))
         return Y, residual, f, ca.vertcat(*levels)
 
     def shift_bound_duals(self, lam_w: np.ndarray, out: np.ndarray) -> None:

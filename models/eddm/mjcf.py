@@ -32,8 +32,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from models.errors import ConfigError, EddmError
 from models.eddm.params import GRAVITY, NOMINAL, P1, LumpedParams, with_payload
+from models.errors import ConfigError, EddmError
 
 MODEL_PATH = Path(__file__).resolve().parents[1] / "eddm.xml"
 """The nominal MJCF file, shipped beside this module."""

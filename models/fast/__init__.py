@@ -28,9 +28,11 @@ loops are written out, so results do not depend on memory alignment or thread co
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from models.errors import ConfigError
@@ -120,11 +122,16 @@ def recorder(cls: type) -> Callable[..., Any]:
     return make
 
 
+KERNEL_SOURCES = ("models/fast", "controllers/mpc", "controllers/qp", "controllers/ctc")
+"""Folders (from the project's root) whose modules define numba kernels; their sources are hashed together."""
+
+
 def _purge_stale_cache() -> None:
-    """Drop numba's cached kernels when any source of this package changed.
+    """Drop numba's cached kernels when any kernel source of the project changed.
 
     numba checks only the stamp of the file defining a kernel, not of the kernels it calls from
-    other files; a hash of every source here, kept beside the cache, catches those changes.
+    other files (the MPC's kernels call the models' and the QP's); a hash of every kernel source,
+    kept beside this package's cache, catches those changes.
     """
     import hashlib
     import os
@@ -132,13 +139,14 @@ def _purge_stale_cache() -> None:
 
     if os.environ.get("NUMBA_CACHE_DIR"):
         return
-    here = Path(__file__).resolve().parent
-    cache = here / "__pycache__"
+    root = Path(__file__).resolve().parents[2]
+    folders = [root / f for f in KERNEL_SOURCES if (root / f).is_dir()]
     digest = hashlib.sha256()
-    for src in sorted(here.glob("*.py")):
-        digest.update(src.name.encode())
-        digest.update(src.read_bytes())
-    stamp = cache / "kernels.sha256"
+    for folder in folders:
+        for src in sorted(folder.glob("*.py")):
+            digest.update(f"{folder.name}/{src.name}".encode())
+            digest.update(src.read_bytes())
+    stamp = Path(__file__).resolve().parent / "__pycache__" / "kernels.sha256"
     want = digest.hexdigest()
     try:
         if stamp.read_text() == want:
@@ -146,9 +154,11 @@ def _purge_stale_cache() -> None:
     except OSError:
         pass
     try:
-        cache.mkdir(exist_ok=True)
-        for f in list(cache.glob("*.nbi")) + list(cache.glob("*.nbc")):
-            f.unlink(missing_ok=True)
+        for folder in folders:
+            cache = folder / "__pycache__"
+            for f in list(cache.glob("*.nbi")) + list(cache.glob("*.nbc")):
+                f.unlink(missing_ok=True)
+        stamp.parent.mkdir(exist_ok=True)
         stamp.write_text(want)
     except OSError:  # a read-only install: numba then caches elsewhere
         pass
@@ -158,29 +168,29 @@ if AVAILABLE:
     _purge_stale_cache()
 
 
-def compiled_model(robot: Any, Tc: float) -> Any:
-    """The Euler model (3) of ``robot`` at ``Tc`` on compiled kernels where they exist, else
-    ``robot.discrete(Tc)``.
+@dataclass(frozen=True)
+class KernelModel:
+    """A robot model as the MPC kernels take it (:mod:`models.fast.model`)."""
 
-    The EDDM's analytic model gets :class:`models.fast.eddm.CompiledEddmModel` (every method a
-    kernel, fused MPC steps) unless its reference methods were replaced at run time
-    (:func:`models.eddm.analytic.reference_unmodified`); a Pinocchio serial chain of revolute joints
-    gets :class:`models.fast.chain.CompiledChainModel` (compiled ABA and its derivatives); other arms
-    keep their own model.
-    """
-    from models.eddm.analytic import EddmAnalytic, reference_unmodified
+    P: Any
+    """The constants: the EDDM's parameter vector (1-D) or a serial chain's constants (2-D)."""
+    kernel_modules: tuple[str, ...]
+    """The kernel modules it runs (for :func:`warm_up`)."""
 
-    if AVAILABLE and type(robot) is EddmAnalytic and reference_unmodified():
-        from models.fast.eddm import CompiledEddmModel
 
-        return CompiledEddmModel(robot, Tc)
-    if AVAILABLE and type(robot).__name__ == "PinocchioModel":
-        from models.fast.chain import CompiledChainModel, chain_constants
-
-        K = chain_constants(robot)
-        if K is not None:
-            return CompiledChainModel(robot, Tc, K)
-    return robot.discrete(Tc)
+def kernel_model(robot: Any, Tc: float, who: str = "the MPC") -> KernelModel:
+    """``robot``'s prediction model (3) at ``Tc`` for the kernels, from its
+    :meth:`models.robot.RobotModel.kernel_constants`; a ConfigError naming ``who`` when the kernels
+    do not cover the arm (they model the EDDM and serial chains of hinge joints)."""
+    P = robot.kernel_constants()
+    if P is None:
+        raise ConfigError(
+            f"robot: {who} models serial chains of hinge joints (and the EDDM); {robot.name} is not one "
+            "(a slide joint, or a joint whose parent is not the previous one): use ctc-pid or ctc-pid2dof"
+        )
+    if not (math.isfinite(Tc) and Tc > 0.0):
+        raise ConfigError(f"Tc: must be a finite number > 0 [s], got {Tc!r}")
+    return KernelModel(P, ("eddm",) if P.ndim == 1 else ("chain",))
 
 
 _NULL_CLOCK: Any = None
@@ -222,24 +232,27 @@ def null_clock() -> Any:
 _WARM: dict[str, float] = {}
 
 
-def warm_up(modules: tuple[str, ...] = ("eddm", "qp", "mpc", "ctc", "chain")) -> dict[str, float]:
-    """Compile (or load from the disk cache) the kernels of ``modules`` (default: all) for the
-    project's argument types, each once per process.
+def warm(name: str, fn: Callable[[], Any]) -> None:
+    """Run ``fn`` (a kernel module's warm-up: compile, or load from the disk cache) once per process under
+    the key ``name``, and keep its time (:func:`warm_up` returns them)."""
+    if not AVAILABLE or name in _WARM:
+        return
+    t0 = time.perf_counter()
+    fn()
+    _WARM[name] = time.perf_counter() - t0
 
-    Returns ``{module: seconds}`` of each warmed module's first call in this process (about
-    0.1-0.5 s per module from the cache, tens of seconds on a cold cache); a module already warm
-    costs nothing. Empty without numba.
+
+def warm_up(modules: tuple[str, ...] = ("eddm", "chain")) -> dict[str, float]:
+    """Compile (or load from the disk cache) the kernels of ``modules`` (names in this package, or dotted
+    module paths, each with a ``warm_up()``) for the project's argument types, each once per process.
+
+    Returns ``{module: seconds}`` of every warm-up done in this process so far (about 0.1-0.5 s per
+    module from the cache, tens of seconds on a cold cache); a module already warm costs nothing. Empty
+    without numba.
     """
-    if not AVAILABLE:
-        return dict(_WARM)
     import importlib
 
     for name in modules:
-        full = f"models.fast.{name}"
-        if full in _WARM:
-            continue
-        mod = importlib.import_module(full)
-        t0 = time.perf_counter()
-        mod.warm_up()
-        _WARM[full] = time.perf_counter() - t0
+        full = name if "." in name else f"models.fast.{name}"
+        warm(full, lambda full=full: importlib.import_module(full).warm_up())
     return dict(_WARM)

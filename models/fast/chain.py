@@ -32,13 +32,11 @@ then gravity (3).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from models.fast import njit
-from models.robot import EulerModel
 
 STRIDE = 24
 """Constants per joint in ``K``; their offsets are the ``K_*`` below."""
@@ -440,93 +438,6 @@ def accelerations(K, n, q, qd, tau, out):  # noqa: ANN001, ANN201
     aba(K, n, q, qd, tau, out, np.empty((n, WIDTH)))
 
 
-def _f64(a: Any) -> np.ndarray:
-    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
-        return a
-    return np.ascontiguousarray(a, dtype=np.float64)
-
-
-class CompiledChainModel(EulerModel):
-    """The Euler model (3) of a serial revolute chain on compiled kernels: steps, free trajectory and
-    rollouts by :func:`aba`, Jacobians and sensitivities by :mod:`models.fast.chain_derivatives`.
-
-    Parameters
-    ----------
-    robot : a :class:`models.pinocchio_model.PinocchioModel` that :func:`chain_constants` supports.
-    Tc : sampling period, also the Euler step [s].
-    K : its constants (from :func:`chain_constants`).
-    """
-
-    compiled = True
-    fused = True
-    """The MPC controllers run one fused kernel per sample on this model (models.fast.mpc.mpc_step)."""
-    kernel_modules = ("chain",)
-    """The kernel modules it runs (for :func:`models.fast.warm_up`; chain's warms its derivatives and the
-    MPC's per-sample kernel for chains too)."""
-
-    def __init__(self, robot: Any, Tc: float, K: np.ndarray) -> None:
-        from models.fast import chain_derivatives  # it imports this module's kernels
-
-        super().__init__(robot, Tc)
-        self.K = K
-        self.P = K.reshape(1, -1)
-        """The constants as :mod:`models.fast.model` takes them (2-D: a chain)."""
-        self._zero = np.zeros(self.nx)
-        self._jacobians = chain_derivatives.jacobians
-        self._rollout_sens = chain_derivatives.rollout_sens
-
-    def f(self, x: Sequence[float], u: Sequence[float]) -> np.ndarray:
-        """``x(k+1) = f(x(k), u(k))`` of (3), (2n,)."""
-        out = np.empty(self.nx)
-        step(self.K, self.n, self.Tc, _f64(x), _f64(u), self._zero, out)
-        return out
-
-    def free_trajectory(
-        self, x: Sequence[float], u: Sequence[float], v: Sequence[float], N: int
-    ) -> np.ndarray:
-        """Outputs (13)-(14): (N, n) [rad]."""
-        out = np.empty((N, self.n))
-        free_trajectory(self.K, self.n, self.Tc, _f64(x), _f64(u), _f64(v), int(N), out)
-        return out
-
-    def rollout(self, x: Sequence[float], U: np.ndarray, v: Sequence[float] | None = None) -> np.ndarray:
-        """States ``x(k+p|k)``, p = 1..len(U): (len, 2n)."""
-        U = np.ascontiguousarray(U, dtype=float).reshape(-1, self.n)
-        out = np.empty((len(U), self.nx))
-        rollout(self.K, self.n, self.Tc, _f64(x), U, self._zero if v is None else _f64(v), out)
-        return out
-
-    def predict(
-        self, x: Sequence[float], us: Sequence[Sequence[float]], v: Sequence[float], n_var: int
-    ) -> np.ndarray:
-        """Outputs (11)-(12), flat (N n,): ``n_var`` varying inputs, then the last one held."""
-        U = np.ascontiguousarray(us, dtype=float).reshape(-1, self.n)
-        N = len(U)
-        head = self.rollout(x, U[:n_var], v) if n_var else np.empty((0, self.nx))
-        x_var = head[-1] if n_var else _f64(x)
-        tail = self.free_trajectory(x_var, U[-1], v, N - n_var) if n_var < N else np.empty((0, self.n))
-        return np.concatenate([head[:, : self.n].ravel(), tail.ravel()])
-
-    def jacobians(self, x: Sequence[float], u: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
-        """``A = df/dx`` (2n, 2n) and ``B = df/du`` (2n, n) of (3), see (19)-(20): analytic derivatives."""
-        A = np.empty((self.nx, self.nx))
-        B = np.empty((self.nx, self.n))
-        self._jacobians(self.K, self.n, self.Tc, _f64(x), _f64(u), A, B)
-        return A, B
-
-    def rollout_sens(
-        self, x: Sequence[float], us: np.ndarray, v: Sequence[float], d: int, Nu: int
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Outputs ``Y`` (N n,) and ``J = dY/dz`` (N n, n Nu) of :meth:`models.robot.EulerModel.rollout_sens`,
-        in one compiled call."""
-        U = np.ascontiguousarray(us, dtype=float).reshape(-1, self.n)
-        N = len(U)
-        Y = np.empty(N * self.n)
-        J = np.empty((N * self.n, self.n * int(Nu)))
-        self._rollout_sens(self.K, self.n, self.Tc, _f64(x), U, _f64(v), int(d), int(Nu), Y, J)
-        return Y, J
-
-
 def unit_chain() -> np.ndarray:
     """The constants of a one-joint chain (a unit mass and inertia, gravity along -z): the warm-ups' arm."""
     K = np.zeros(STRIDE + 3)
@@ -545,7 +456,6 @@ def warm_up() -> None:
     free_trajectory(K, 1, 0.001, x, u, v, 2, np.empty((2, 1)))
     rollout(K, 1, 0.001, x, np.zeros((2, 1)), v, np.empty((2, 2)))
     accelerations(K, 1, x[:1], x[1:], u, np.empty(1))
-    from models.fast import chain_derivatives, mpc
+    from models.fast import chain_derivatives
 
     chain_derivatives.warm_up()
-    mpc.warm_up(K.reshape(1, -1))

@@ -215,15 +215,10 @@ def _solve_rows(L, n, B, m):  # noqa: ANN001, ANN201
 
 
 @njit
-def derivatives(K, n, q, qd, tau, W, M, L, a, dq, dv):  # noqa: ANN001, ANN201
-    """Forward dynamics and the inverse dynamics' derivatives at a state: see the module docstring.
-
-    Inputs q, qd, the joint torques ``tau`` (n,) (viscous friction already subtracted); writes
-    ``M`` (n, n) with the armature, its Cholesky factor ``L`` (:func:`_cholesky`), the
-    accelerations ``a = M^-1 (tau - b)``, ``dq = dtau/dq`` and ``dv = dtau/dqd`` at (q, qd, a)
-    (n, n, no friction). ``W`` is an (n, WIDTH) scratch. Raises ValueError if M is not positive
-    definite.
-    """
+def mass_bias(K, n, q, qd, tau, W, M, r):  # noqa: ANN001, ANN201
+    """The composite-rigid-body pass: ``M`` (n, n) with the armature and ``r = tau - b(q, qd)`` (n,), b the
+    bias forces C qd + g (the RNEA at qdd = 0); W's kinematic, force, composite-inertia and alpha rows are
+    left for :func:`derivatives`. ``W`` is an (n, WIDTH) scratch."""
     kinematics(K, n, q, qd, W)
     _link_forces(K, n, qd, None, W)
     # From the tip: I^C, alpha = I^C S, M_ij = alpha_i' S_j (j <= i); b_i = S_i' sum_{k>=i} f_k.
@@ -254,11 +249,24 @@ def derivatives(K, n, q, qd, tau, W, M, L, a, dq, dv):  # noqa: ANN001, ANN201
         s0, s1, s2, s3, s4, s5 = _row6(W, i, W_AXIS)
         al0, al1, al2, al3, al4, al5 = _inertia_times(*_row10(W, i, W_COMPOSITE), s0, s1, s2, s3, s4, s5)
         _put6(W, i, W_ALPHA, al0, al1, al2, al3, al4, al5)
-        a[i] = tau[i] - _dot6(s0, s1, s2, s3, s4, s5, F0, F1, F2, F3, F4, F5)
+        r[i] = tau[i] - _dot6(s0, s1, s2, s3, s4, s5, F0, F1, F2, F3, F4, F5)
         for k in range(i + 1):
             M[i, k] = _dot6(al0, al1, al2, al3, al4, al5, *_row6(W, k, W_AXIS))
             M[k, i] = M[i, k]
         M[i, i] += K[STRIDE * i + K_ARMATURE]
+
+
+@njit
+def derivatives(K, n, q, qd, tau, W, M, L, a, dq, dv):  # noqa: ANN001, ANN201
+    """Forward dynamics and the inverse dynamics' derivatives at a state: see the module docstring.
+
+    Inputs q, qd, the joint torques ``tau`` (n,) (viscous friction already subtracted); writes
+    ``M`` (n, n) with the armature, its Cholesky factor ``L`` (:func:`_cholesky`), the
+    accelerations ``a = M^-1 (tau - b)``, ``dq = dtau/dq`` and ``dv = dtau/dqd`` at (q, qd, a)
+    (n, n, no friction). ``W`` is an (n, WIDTH) scratch. Raises ValueError if M is not positive
+    definite.
+    """
+    mass_bias(K, n, q, qd, tau, W, M, a)
     if not _cholesky(M, n, L):
         raise ValueError("chain_derivatives: the mass matrix is not positive definite")
     _solve_rows(L, n, a.reshape((n, 1)), 1)

@@ -1,10 +1,9 @@
-"""Compiled kernels of the EDDM's model (33)-(36): Euler model (3), free trajectory, Jacobians, sensitivities.
+"""Compiled kernels of the EDDM's model (33)-(36): the Euler model (3), its free trajectory, Jacobians (20),
+sensitivities, and the paper's plant (full friction (35)).
 
-Each kernel repeats, operation for operation, the scalar code of
-:class:`models.eddm.analytic.EddmModel` / :meth:`models.eddm.analytic.EddmAnalytic.simulate_euler`,
-so its results are bit-identical to the reference (same IEEE operations in the same order, the
-same libm ``sin``/``cos``); ``tests/test_fast_eddm.py`` checks it. :class:`CompiledEddmModel` puts
-them behind the :class:`models.robot.EulerModel` interface.
+The one implementation of the two-link dynamics that runs; ``tests/test_fast_eddm.py`` holds it to
+the plain NumPy statement of :mod:`models.eddm.analytic` and to finite differences. Written in scalar
+arithmetic (for n = 2 that beats any vector form).
 
 The model's constants travel as one float array ``P = [p1, p2, p3, p4, p5, fv1, fv2, fc1_pos,
 fc1_neg, fc2]`` (:func:`params_array`); states are ``x = [q1, q2, qd1, qd2]`` ([rad], [rad/s]),
@@ -14,11 +13,9 @@ torques ``u = [u1, u2]`` [N m]; trajectories are flat, sample-major, as in :mod:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 
 import numpy as np
 
-from models.eddm.analytic import EddmAnalytic, EddmModel
 from models.eddm.params import LumpedParams
 from models.fast import njit
 
@@ -55,12 +52,6 @@ def step(P, T, q1, q2, w1, w2, u1, u2):  # noqa: ANN001, ANN201
 
 
 @njit
-def step_tuple(P, T, x, u):  # noqa: ANN001, ANN201
-    """:func:`step` on a state (4,) and a torque (2,) (arrays or tuples)."""
-    return step(P, T, x[0], x[1], x[2], x[3], u[0], u[1])
-
-
-@njit
 def free_into(P, T, q1, q2, w1, w2, u1, u2, v, N, out, o):  # noqa: ANN001, ANN201
     """Free trajectory (13)-(14) of N samples into ``out[o : o + 2N]``; returns the last state.
 
@@ -88,28 +79,6 @@ def free_into(P, T, q1, q2, w1, w2, u1, u2, v, N, out, o):  # noqa: ANN001, ANN2
         out[o + 2 * i] = q1
         out[o + 2 * i + 1] = q2
     return q1, q2, w1, w2
-
-
-@njit
-def free_trajectory(P, T, x, u, v, N, out):  # noqa: ANN001, ANN201
-    """EddmModel.free_trajectory into ``out`` (2N,)."""
-    free_into(P, T, x[0], x[1], x[2], x[3], u[0], u[1], v, N, out, 0)
-
-
-@njit
-def rollout(P, T, x, U, v, out):  # noqa: ANN001, ANN201
-    """EddmModel.rollout: states (len(U), 4) into ``out`` for inputs ``U`` (len, 2)."""
-    q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
-    for i in range(U.shape[0]):
-        q1, q2, w1, w2 = step(P, T, q1, q2, w1, w2, U[i, 0], U[i, 1])
-        q1 += v[0]
-        q2 += v[1]
-        w1 += v[2]
-        w2 += v[3]
-        out[i, 0] = q1
-        out[i, 1] = q2
-        out[i, 2] = w1
-        out[i, 3] = w2
 
 
 @njit
@@ -157,12 +126,6 @@ def jacobians_into(P, T, q1, q2, w1, w2, u1, u2, A, B):  # noqa: ANN001, ANN201
     B[2, 1] = T * i12
     B[3, 0] = T * i12
     B[3, 1] = T * i22
-
-
-@njit
-def jacobians(P, T, x, u, A, B):  # noqa: ANN001, ANN201
-    """:func:`jacobians_into` on a state (4,) and a torque (2,)."""
-    jacobians_into(P, T, x[0], x[1], x[2], x[3], u[0], u[1], A, B)
 
 
 @njit
@@ -237,12 +200,6 @@ def sens_into(P, T, x, us, v, d, Nu, Y, J, S):  # noqa: ANN001, ANN201
 
 
 @njit
-def rollout_sens(P, T, x, us, v, d, Nu, Y, J, S):  # noqa: ANN001, ANN201
-    """:func:`sens_into` (a kernel entry point)."""
-    sens_into(P, T, x, us, v, d, Nu, Y, J, S)
-
-
-@njit
 def predict_into(P, T, x, us, v, n_var, out):  # noqa: ANN001, ANN201
     """EddmModel.predict into ``out`` (2N,): ``n_var`` varying inputs, then the last one held."""
     N = us.shape[0]
@@ -255,12 +212,6 @@ def predict_into(P, T, x, us, v, n_var, out):  # noqa: ANN001, ANN201
         out[2 * p + 1] = q2
     if n_var < N:
         free_into(P, T, q1, q2, w1, w2, us[N - 1, 0], us[N - 1, 1], v, N - n_var, out, 2 * n_var)
-
-
-@njit
-def predict(P, T, x, us, v, n_var, out):  # noqa: ANN001, ANN201
-    """:func:`predict_into` (a kernel entry point)."""
-    predict_into(P, T, x, us, v, n_var, out)
 
 
 @njit
@@ -290,110 +241,8 @@ def simulate_euler(P, T, x, u1, u2, n_substeps):  # noqa: ANN001, ANN201
     return q1, q2, w1, w2
 
 
-def _f64(a: Sequence[float] | np.ndarray, n: int) -> np.ndarray:
-    """``a`` as a contiguous float64 array of n values (no copy when it already is one)."""
-    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous and a.ndim == 1:
-        return a
-    return np.ascontiguousarray(a, dtype=np.float64).reshape(n)
-
-
-def _rows(us: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
-    if type(us) is np.ndarray and us.dtype == np.float64 and us.flags.c_contiguous and us.ndim == 2:
-        return us
-    return np.ascontiguousarray(us, dtype=np.float64).reshape(-1, 2)
-
-
-class CompiledEddmModel(EddmModel):
-    """:class:`models.eddm.analytic.EddmModel` with every method a compiled kernel (same numbers, bit for
-    bit).
-
-    Parameters
-    ----------
-    params : lumped parameters or an EddmAnalytic (the controller's belief).
-    Tc : sampling period of the model [s].
-    """
-
-    compiled = True
-    """Every method is a compiled kernel."""
-    fused = True
-    """The MPC controllers may run one fused kernel per sample on this model (models.fast.mpc.mpc_step)."""
-    kernel_modules = ("eddm",)
-    """The kernel modules it runs (for :func:`models.fast.warm_up`)."""
-
-    def __init__(self, params: LumpedParams | EddmAnalytic, Tc: float) -> None:
-        super().__init__(params, Tc)
-        self.P = params_array(self.params)
-        """The kernels' constants (10,) (see :func:`params_array`)."""
-        self._S = np.zeros(4 * 2 * 64)
-
-    def step(self, q1: float, q2: float, w1: float, w2: float, u1: float, u2: float) -> tuple[float, ...]:
-        """Scalar form of (3) (a kernel call)."""
-        return step_tuple(
-            self.P, self.Tc, (float(q1), float(q2), float(w1), float(w2)), (float(u1), float(u2))
-        )
-
-    def step_tuple(self, x: tuple[float, ...], u: tuple[float, ...]) -> tuple[float, ...]:
-        """:meth:`f` on tuples of floats."""
-        return step_tuple(self.P, self.Tc, _f64(x, 4), _f64(u, 2))
-
-    def f(self, x: Sequence[float], u: Sequence[float]) -> np.ndarray:
-        """``x(k+1) = f(x(k), u(k))`` of (3), (4,)."""
-        return np.array(step_tuple(self.P, self.Tc, _f64(x, 4), _f64(u, 2)))
-
-    def free_trajectory(
-        self, x: Sequence[float], u: Sequence[float], v: Sequence[float], N: int
-    ) -> np.ndarray:
-        """Output trajectory (13)-(14), shape (N, 2)."""
-        out = np.empty(2 * N)
-        free_trajectory(self.P, self.Tc, _f64(x, 4), _f64(u, 2), _f64(v, 4), int(N), out)
-        return out.reshape(N, 2)
-
-    def rollout(self, x: Sequence[float], U: np.ndarray, v: Sequence[float] | None = None) -> np.ndarray:
-        """States ``x(k+p|k)``, p = 1..len(U), shape (len, 4)."""
-        U = _rows(U)
-        out = np.empty((len(U), 4))
-        rollout(self.P, self.Tc, _f64(x, 4), U, np.zeros(4) if v is None else _f64(v, 4), out)
-        return out
-
-    def jacobians(self, x: Sequence[float], u: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
-        """Analytic Jacobians ``A`` (4, 4) and ``B`` (4, 2) of (3)."""
-        A = np.empty((4, 4))
-        B = np.empty((4, 2))
-        jacobians(self.P, self.Tc, _f64(x, 4), _f64(u, 2), A, B)
-        return A, B
-
-    def predict(
-        self, x: Sequence[float], us: Sequence[Sequence[float]], v: Sequence[float], n_var: int
-    ) -> np.ndarray:
-        """Outputs (11)-(12), (2N,)."""
-        us = _rows(us)
-        out = np.empty(2 * len(us))
-        predict(self.P, self.Tc, _f64(x, 4), us, _f64(v, 4), int(n_var), out)
-        return out
-
-    def rollout_sens(
-        self, x: Sequence[float], us: Sequence[Sequence[float]], v: Sequence[float], d: int, Nu: int
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """``Y`` (2N,) and ``J`` (2N, 2 Nu) of :meth:`models.robot.EulerModel.rollout_sens`."""
-        us = _rows(us)
-        N = len(us)
-        Y = np.empty(2 * N)
-        J = np.empty((2 * N, 2 * Nu))
-        if len(self._S) < 8 * Nu:
-            self._S = np.zeros(8 * Nu)
-        rollout_sens(self.P, self.Tc, _f64(x, 4), us, _f64(v, 4), int(d), int(Nu), Y, J, self._S)
-        return Y, J
-
-
 def warm_up() -> None:
-    """Compile (or load) this module's kernels for float64 arrays."""
+    """Compile (or load) the kernels that are called from Python: the paper's plant and the Jacobians."""
     P = params_array(LumpedParams())
-    x, u, v = np.zeros(4), np.zeros(2), np.zeros(4)
-    step_tuple(P, 0.005, x, u)
-    step_tuple(P, 0.005, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0))
-    free_trajectory(P, 0.005, x, u, v, 3, np.empty(6))
-    rollout(P, 0.005, x, np.zeros((3, 2)), v, np.empty((3, 4)))
-    jacobians(P, 0.005, x, u, np.empty((4, 4)), np.empty((4, 2)))
-    predict(P, 0.005, x, np.zeros((3, 2)), v, 2, np.empty(6))
-    rollout_sens(P, 0.005, x, np.zeros((3, 2)), v, 0, 2, np.empty(6), np.empty((6, 4)), np.zeros(16))
-    simulate_euler(P, 1e-4, x, 0.0, 0.0, 2)
+    simulate_euler(P, 1e-4, np.zeros(4), 0.0, 0.0, 2)
+    jacobians_into(P, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.empty((4, 4)), np.empty((4, 2)))

@@ -1,10 +1,14 @@
-"""A plain NumPy statement of MPC-NO's problem (7) with the prediction (11)-(12), to hold kernels to.
+"""A plain NumPy statement of the paper's equations, to hold the kernels to (tests only).
 
-Nothing here is fast or clever: the cost is summed as written in the paper, the gradient is a central
-difference, and the KKT residual is the smallest violation of stationarity that non-negative
-multipliers of the active constraints leave. Tests compare optimisers by these two numbers (cost and
-KKT residual), not by their iterates: MPC-NO's cost is flat at its optimum, so two exact
-implementations that round differently stop at points up to ~1e-6 N m apart.
+- the EDDM's Euler model (3) with viscous friction, from the readable (33)-(36) of
+  :mod:`models.eddm.analytic`, and Jacobians by central differences;
+- the delay-augmented model (32), the step response (22) and the dynamic matrix (21) by their
+  definitions (matrix powers and block Toeplitz structure);
+- MPC-NO's problem (7) with the prediction (11)-(12): its cost, gradient, KKT residual.
+
+Nothing here is fast or clever. Tests compare optimisers by cost and KKT residual, not by their
+iterates: MPC-NO's cost is flat at its optimum, so two exact implementations that round differently
+stop at points up to ~1e-6 N m apart.
 """
 
 from __future__ import annotations
@@ -13,6 +17,88 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import nnls
+
+from models.eddm import analytic
+from models.eddm.params import NOMINAL, LumpedParams
+
+
+# -- the prefilter of CTC-PID2dof -----------------------------------------------------------------------
+class SetpointPrefilter:
+    """First-order lag ``1/(T_F s + 1)`` per joint, discretised exactly for a held input (ASSUMPTIONS.md §7):
+    ``r_f(k+1) = a r_f(k) + (1 - a) r(k)``, ``a = exp(-Tc / T_F)``; the derivatives at ``k Tc+``,
+    ``rd_f = (r(k) - r_f(k)) / T_F`` and ``rdd_f = -rd_f / T_F``. :meth:`step` returns r_f(k), rd_f(k),
+    rdd_f(k) and advances the state."""
+
+    def __init__(self, t_f: float, Tc: float) -> None:
+        self.t_f, self.Tc = float(t_f), float(Tc)
+        self.a = float(np.exp(-self.Tc / self.t_f))
+        self.state = np.zeros(0)
+
+    def reset(self, r0) -> None:  # noqa: ANN001
+        self.state = np.asarray(r0, dtype=float).copy()
+
+    def step(self, r):  # noqa: ANN001, ANN201
+        r = np.asarray(r, dtype=float)
+        f = self.state
+        rd = (r - f) / self.t_f
+        self.state = self.a * f + (1.0 - self.a) * r
+        return f, rd, -rd / self.t_f
+
+
+# -- the model -------------------------------------------------------------------------------------------
+def eddm_f(x, u, T: float, params: LumpedParams = NOMINAL, tau=(0.0, 0.0)) -> np.ndarray:  # noqa: ANN001
+    """One explicit Euler step (3) of period T with viscous friction only: ``[q + T qd; qd + T qdd]`` (4,),
+    ``qdd = M^-1 (u + tau - C qd - Fv qd - g)`` (``tau``: an extra torque)."""
+    x = np.asarray(x, dtype=float)
+    q, qd = x[:2], x[2:]
+    qdd = analytic.forward_dynamics(params, q, qd, np.asarray(u, dtype=float) + np.asarray(tau), coulomb=False)
+    return np.concatenate([q + T * qd, qd + T * qdd])
+
+
+def jacobians_fd(f, x, u, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+    """``A = df/dx`` and ``B = df/du`` of ``f(x, u)`` by central differences."""
+    x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
+    A = np.column_stack([(f(x + h * e, u) - f(x - h * e, u)) / (2 * h) for e in np.eye(len(x))])
+    B = np.column_stack([(f(x, u + h * e) - f(x, u - h * e)) / (2 * h) for e in np.eye(len(u))])
+    return A, B
+
+
+def augment_delay(A: np.ndarray, B: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray]:
+    """The delay-augmented linear model (32): state ``[x; z_1; ...; z_d]``, ``z_1`` the torque acting now,
+    ``z_d = u(k-1)``; ``x+ = A x + B z_1``, ``z_i+ = z_(i+1)``, ``z_d+ = u``."""
+    if d == 0:
+        return A, B
+    nx, nu = B.shape
+    m = nx + nu * d
+    Aa = np.zeros((m, m))
+    Aa[:nx, :nx] = A
+    Aa[:nx, nx : nx + nu] = B
+    for i in range(d - 1):
+        r = nx + nu * i
+        Aa[r : r + nu, r + nu : r + 2 * nu] = np.eye(nu)
+    Ba = np.zeros((m, nu))
+    Ba[m - nu :] = np.eye(nu)
+    return Aa, Ba
+
+
+def step_response(A: np.ndarray, B: np.ndarray, N: int, n: int) -> np.ndarray:
+    """The blocks ``M_i = C (I + A + ... + A^(i-1)) B`` of (22), i = 1..N, with ``C = [I_n 0]``: (N, n, nu)."""
+    S = np.zeros_like(A)
+    out = []
+    for i in range(N):
+        S = S + np.linalg.matrix_power(A, i)
+        out.append((S @ B)[:n])
+    return np.array(out)
+
+
+def dynamic_matrix(blocks: np.ndarray, Nu: int) -> np.ndarray:
+    """M (21) from the step-response blocks (N, n, nu): block (p, j) is ``M_(p - j + 1)`` for p >= j."""
+    N, n, nu = blocks.shape
+    M = np.zeros((N * n, Nu * nu))
+    for p in range(N):
+        for j in range(min(p + 1, Nu)):
+            M[p * n : (p + 1) * n, j * nu : (j + 1) * nu] = blocks[p - j]
+    return M
 
 
 @dataclass(frozen=True)
@@ -52,16 +138,15 @@ class NoProblem:
 
 def problem_of(ctrl, step) -> NoProblem:  # noqa: ANN001 - an MpcController after a step
     """The problem the controller solved at its last step (EDDM or any arm, ``step`` its Euler model)."""
-    prob, lay = ctrl.last_problem, ctrl.layout
-    n = lay.n
+    prob, pb = ctrl.last_problem, ctrl.problem
 
     def vec(a):  # noqa: ANN001, ANN202
-        return None if a is None else np.asarray(a, dtype=float)[:n]
+        return None if a is None else np.asarray(a, dtype=float)
 
     return NoProblem(
-        step, np.array(prob.xs), np.array(prob.v), np.array(prob.committed), prob.Yref.reshape(lay.N, n),
-        np.asarray(lay.psi_j, dtype=float), np.asarray(lay.lam_j, dtype=float), lay.Nu,
-        np.asarray(lay.umax), vec(lay.du_max), vec(lay.ymax_t), vec(lay.ymin_t), lay.config.slack_penalty,
+        step, prob.x, prob.v, prob.committed, prob.Yref.reshape(pb.N, pb.n),
+        np.asarray(pb.psi_j, dtype=float), np.asarray(pb.lam_j, dtype=float), pb.Nu,
+        np.asarray(pb.umax), vec(pb.du_max), vec(pb.y_max), vec(pb.y_min), pb.config.slack_penalty,
     )  # fmt: skip
 
 

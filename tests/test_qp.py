@@ -1,16 +1,14 @@
-"""The compiled QP pieces (models/fast/qp.py): Goldfarb-Idnani solver, polish system, answer check."""
+"""The QP kernels and backends (controllers/qp/): the Goldfarb-Idnani solver, the polish, the answer check."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-pytest.importorskip("numba")
-
-from controllers.mpc import MpcConfig  # noqa: E402
-from controllers.mpc.problem import Layout  # noqa: E402
-from controllers.qp import GoldfarbIdnani, ProxsuiteDense, QpSolveError, make_backend, polish  # noqa: E402
-from models.fast import qp as fq  # noqa: E402
+from controllers.mpc import MpcConfig
+from controllers.mpc.problem import MpcProblem
+from controllers.qp import GoldfarbIdnani, ProxsuiteDense, QpSolveError, make_backend, polish
+from controllers.qp import kernels as fq
 
 
 def _random_qp(rng: np.random.Generator):
@@ -90,59 +88,65 @@ def test_goldfarb_idnani_reports_bad_data_and_infeasibility():
         GoldfarbIdnani(2, 1).solve(H, g, C, np.array([5.0]), np.array([np.inf]), -np.ones(2), np.ones(2))
 
 
-def test_polish_system_gives_the_reference_polish_bit_for_bit():
-    """ProxsuiteDense's compiled polish (kernel-built KKT system, numpy's solve) equals controllers.qp.polish
-    exactly."""
+def test_polished_answers_meet_the_kkt_conditions_of_the_scaled_problem():
+    """ProxQP's answer polished on its active set meets the KKT conditions (as the compiled solver's does)
+    and agrees with the compiled solver to 1e-9 relative: the one optimum."""
     rng = np.random.default_rng(2)
-    backend = make_backend("proxsuite", 8, 12, compiled=True)
     checked = 0
     for _ in range(300):
         H, g, C, lo, hi, lb, ub = _random_qp(rng)
         n, m = len(g), len(lo)
         px = ProxsuiteDense(n, m)
-        px.solve(H, g, C, lo, hi, lb, ub)
-        res = px._qp.results
-        d = 1.0 / np.sqrt(np.diagonal(H))
-        Hs, gs, Cs = H * d[:, None] * d, g * d, C * d
-        comp = make_backend("proxsuite", n, m, compiled=True)
-        a = polish(Hs, gs, Cs, lo, hi, lb / d, ub / d, res.x, res.z)
-        b = comp._polish(Hs, gs, Cs, lo, hi, lb / d, ub / d, res.x, res.z)
-        np.testing.assert_array_equal(a, b)
-        checked += bool(np.any(res.z != 0.0))
-    assert checked > 50 and backend.name == "proxsuite"
+        sol = px.solve(H, g, C, lo, hi, lb, ub)
+        feas, stat, dual = _kkt_residual(H, g, C, lo, hi, lb, ub, sol.x)
+        assert feas <= 1e-9 and stat <= 1e-9 and dual <= 1e-9
+        x = np.empty(n)
+        assert fq.gi_solve(H, g, C, lo, hi, lb, ub, x)[0] == fq.GI_OK
+        np.testing.assert_allclose(sol.x, x, rtol=1e-9, atol=1e-12 * (1.0 + np.abs(x).max()))
+        checked += bool(np.any(px._qp.results.z != 0.0))
+    assert checked > 50
 
 
 @pytest.mark.parametrize("soft", [False, True])
-def test_compiled_answer_check_gives_the_same_verdicts(soft):
-    """Layout.check_answer's kernel raises exactly when, and with the message that, the Python check does."""
+def test_the_answer_check_refuses_what_it_must(soft):
+    """check_answer: a finite answer within its bounds and constraints (1e-6 relative) and no worse than
+    holding u(k-1) passes; NaN, a bound or a row violated, or a worse objective are each refused, with the
+    violation (or the two objectives) in ``out``."""
     cfg = MpcConfig(y_max=(1.0, 1.0), y_min=(-1.0, -1.0)) if soft else MpcConfig(du_max=(30.0, 3.0))
-    lay_py = Layout(cfg, 2, np.array([200.0, 15.0]), "python")
-    lay_c = Layout(cfg, 2, np.array([200.0, 15.0]), "compiled")
+    pb = MpcProblem(cfg, 2, np.array([200.0, 15.0]))
     rng = np.random.default_rng(3)
-    nq, n_in = lay_py.qp_n, lay_py.qp_n_in
+    nq, n_in, nv = pb.qp_n, pb.qp_n_in, pb.nv
     verdicts = set()
     for _ in range(400):
         A = rng.standard_normal((nq, nq))
         H = A @ A.T + 0.5 * np.eye(nq)
         g = rng.standard_normal(nq)
-        C = lay_py.Cqp.copy()
-        C[lay_py.nv :, : lay_py.nv] = rng.standard_normal((n_in - lay_py.nv, lay_py.nv)) * 1e-3
+        C = pb.C.copy()
+        C[nv:, :nv] = rng.standard_normal((n_in - nv, nv)) * 1e-3
         lo = np.full(n_in, -1.0)
         hi = np.full(n_in, 1.0)
         x = rng.standard_normal(nq) * rng.choice([1e-3, 1.0, 100.0])
         if soft:
-            x[lay_py.nv :] = np.abs(x[lay_py.nv :])
+            x[nv:] = np.abs(x[nv:])
         if rng.random() < 0.05:
             x[0] = np.nan
-        outcome = []
-        for lay in (lay_py, lay_c):
-            try:
-                lay.check_answer(x, H, g, C, lo, hi)
-                outcome.append("ok")
-            except QpSolveError as exc:
-                outcome.append(str(exc))
-        assert outcome[0] == outcome[1]
-        verdicts.add(outcome[0].split(" by ")[0].split(" (objective")[0])
+        out = np.empty(2)
+        code = fq.check_answer(x, H, g, C, lo, hi, pb.lb, pb.ub, pb.lb_tol, pb.ub_tol, pb.c_tol,
+                               pb.rows_max, pb.rows_min, nv, pb.N, 2, out)  # fmt: skip
+        if not np.isfinite(x).all():
+            assert code == 1
+            continue
+        bound_over = max((pb.lb_tol - x).max(), (x - pb.ub_tol).max())
+        row_over = max((lo - pb.c_tol - C @ x).max(), (C @ x - hi - pb.c_tol).max())
+        if bound_over > 0:
+            assert code == 2 and out[0] == pytest.approx(max((pb.lb - x).max(), (x - pb.ub).max()))
+        elif row_over > 0:
+            assert code == 3 and out[0] == pytest.approx(max((lo - C @ x).max(), (C @ x - hi).max()))
+        else:
+            f = 0.5 * x @ H @ x + g @ x
+            assert code in (0, 4) and out[0] == pytest.approx(f, rel=1e-12)
+            assert (code == 4) == (f > out[1] + 1e-7 * (abs(out[1]) + abs(f)) + 1e-15)
+        verdicts.add(code)
     assert len(verdicts) >= 3
 
 
@@ -162,49 +166,10 @@ def test_strictly_inside_keeps_a_margin_and_ignores_infinite_bounds():
     assert not fq.strictly_inside(C, *free, np.array([np.nan, 0.0]), 1e-8)
 
 
-def test_interior_answers_equal_proxsuites_polished_ones_bit_for_bit():
-    """With ``interior``, a QP whose unconstrained minimiser is strictly feasible is answered without ProxQP
-    (status 'interior', 0 iterations) by exactly the point ProxQP + polish gives; any other QP goes to
-    ProxQP as before."""
-    rng = np.random.default_rng(5)
-    interior = solved = 0
-    for _ in range(400):
-        H, g, C, lo, hi, lb, ub = _random_qp(rng)
-        if rng.random() < 0.5:  # widen the bounds so that about half the problems are unconstrained
-            lo, hi, lb, ub = 50.0 * lo, 50.0 * hi, 50.0 * lb, 50.0 * ub
-        n, m = len(g), len(lo)
-        ref = make_backend("proxsuite", n, m, compiled=True).solve(H, g, C, lo, hi, lb, ub)
-        fast = make_backend("proxsuite", n, m, compiled=True, interior=True)
-        sol = fast.solve(H, g, C, lo, hi, lb, ub)
-        if sol.status == "interior":
-            interior += 1
-            assert sol.iterations == 0 and not fast._initialised  # ProxQP was not called
-            x0 = np.linalg.solve(H, -g)
-            assert np.all(C @ x0 < hi) and np.all(C @ x0 > lo) and np.all(x0 < ub) and np.all(x0 > lb)
-            np.testing.assert_array_equal(sol.x, ref.x)
-        else:
-            solved += 1
-            assert sol.status == ref.status == "PROXQP_SOLVED" and fast._initialised
-            # the same ProxQP solve (its unpolished answers round with the alignment of its buffers)
-            np.testing.assert_allclose(sol.x, ref.x, rtol=1e-9, atol=1e-12)
-    assert interior > 100 and solved > 100
-
-
-def test_mpc_no_keeps_proxqp_on_every_qp_and_the_npls_may_skip_it():
-    """MPC-NO's layout calls ProxQP for every QP (its SQP would turn the other warm start into other
-    iterates); MPC-NPLn's may answer interior QPs directly. Only on the compiled path."""
-    from controllers.mpc.controller import MpcNO, MpcNPLn
-
-    proxsuite = MpcConfig(solver="proxsuite")
-    assert MpcNO(proxsuite).layout.qp_backend()._try_interior is False
-    assert MpcNPLn(proxsuite).layout.qp_backend()._try_interior is True
-    assert MpcNPLn(MpcConfig(kernel="python", solver="proxsuite")).layout.qp_backend()._try_interior is False
-
-
 def test_the_polish_drops_multipliers_of_bounds_the_answer_does_not_meet():
     """A multiplier on a row that ProxQP's answer does not touch no longer pins the polished point to that
-    row's bound: the polish gives the exact solution on the true active set, on both paths."""
-    from controllers.qp import ACTIVE_TOL, tight_multipliers
+    row's bound: the polish gives the exact solution on the true active set."""
+    from controllers.qp.backends import ACTIVE_TOL
 
     H = np.array([[2.0, 0.0], [0.0, 2.0]])
     g = np.array([-2.0, -8.0])  # unconstrained minimum (1, 4)
@@ -214,22 +179,19 @@ def test_the_polish_drops_multipliers_of_bounds_the_answer_does_not_meet():
     exact = np.array([1.0, 3.0])
     x = exact + 1e-12  # ProxQP's answer, to its tolerance
     z = np.array([2.0, 1e-13, 0.0, 0.0])  # a spurious multiplier on row 1
-    zt = tight_multipliers(C, lo, hi, lb, ub, x, z)
+    zt = np.empty(4)
+    fq.tight_multipliers(C, lo, hi, lb, ub, x, z, ACTIVE_TOL, zt)
     assert zt[0] == 2.0 and zt[1] == 0.0 and z[1] == 1e-13
     np.testing.assert_allclose(polish(H, g, C, lo, hi, lb, ub, x, z), exact, rtol=0, atol=1e-15)
-    comp = make_backend("proxsuite", 2, 2, compiled=True)
-    ref = polish(H, g, C, lo, hi, lb, ub, x, z)
-    np.testing.assert_array_equal(comp._polish(H, g, C, lo, hi, lb, ub, x, z), ref)
-    out = np.empty(4)
-    fq.tight_multipliers(C, lo, hi, lb, ub, x, z, ACTIVE_TOL, out)
-    np.testing.assert_array_equal(out, zt)
+    comp = make_backend("proxsuite", 2, 2)
+    np.testing.assert_array_equal(comp._polish(H, g, C, lo, hi, lb, ub, x, z), polish(H, g, C, lo, hi, lb, ub, x, z))
 
 
 def test_a_feasible_unconstrained_minimiser_is_kept_however_far_proxqps_answer_is():
     """With no active bound the polished point is the exact unconstrained minimiser: kept when it is
-    feasible even if ProxQP's answer (ill-conditioned H) is more than POLISH_TOL from it, on both paths;
-    an infeasible one is not."""
-    from controllers.qp import POLISH_TOL
+    feasible even if ProxQP's answer (ill-conditioned H) is more than POLISH_TOL from it; an infeasible one
+    is not."""
+    from controllers.qp.backends import POLISH_TOL
 
     H = np.array([[1.0, 0.999999], [0.999999, 1.0]])  # unit diagonal (scaled), cond 2e6
     g = np.array([-1.0, -0.5])
@@ -238,7 +200,7 @@ def test_a_feasible_unconstrained_minimiser_is_kept_however_far_proxqps_answer_i
     lb, ub = np.full(2, -np.inf), np.full(2, np.inf)
     z = np.zeros(4)
     x = exact + 5.0 * POLISH_TOL  # an answer within ProxQP's dual tolerance, far in x
-    comp = make_backend("proxsuite", 2, 2, compiled=True)
+    comp = make_backend("proxsuite", 2, 2)
     for lo, hi, kept in (
         (exact - 1.0, exact + 1.0, True),  # loose rows: the exact point is feasible
         (exact - 1.0, exact - 1e-3, False),  # a row the exact point violates: ProxQP's answer stays

@@ -4,10 +4,11 @@ Every QP of this project is
 
     min_x  1/2 x' H x + g' x   s.t.   l <= C x <= u,   lb <= x <= ub,
 
-strictly convex (H > 0) and small. :func:`scale` and :func:`polish_system` are the compiled forms of
-:meth:`controllers.qp.ProxsuiteDense.solve`'s scaling and of :func:`controllers.qp.polish`'s KKT system;
-:func:`check_answer` is :meth:`controllers.mpc.problem.Layout.check_answer`'s arithmetic;
-:func:`gi_solve` is a dual active-set solver (Goldfarb and Idnani, Math. Programming 27, 1983)
+strictly convex (H > 0) and small. :func:`scale` is the Jacobi scaling of the proxsuite backend,
+:func:`tight_multipliers` and :func:`polish_system` build the KKT system of its polish
+(:func:`controllers.qp.backends.polish`), :func:`strictly_inside` tests a point against every bound with a
+margin, :func:`check_answer` is the MPC's test of a QP answer (finite, feasible, no worse than holding
+u(k-1)), and :func:`gi_solve` is a dual active-set solver (Goldfarb and Idnani, Math. Programming 27, 1983)
 in the least-distance form that DAQP also uses (Arnstroem, Bemporad, Axehill, IEEE TAC 2022):
 with ``H = L L'`` and ``v = L'(x - x0)``, ``x0 = -H^-1 g``, the problem is the projection of the
 origin onto ``{v : m_i' v <= d_i}`` with ``m_i = L^-1 n_i``. Starting from the unconstrained

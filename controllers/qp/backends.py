@@ -1,10 +1,7 @@
-"""Dense QP backends for the MPC controllers: proxsuite's dense API (kept warm) or any qpsolvers solver.
+"""The Python QP backends: proxsuite's dense API (kept warm, its answers polished), DAQP, any qpsolvers
+solver, and the compiled Goldfarb-Idnani solver behind the same interface.
 
-Every backend solves
-
-    min_x  1/2 x' H x + g' x   s.t.   l <= C x <= u,   lb <= x <= ub
-
-with infinite bounds allowed. Before solving, the problem is Jacobi-scaled, ``x = D xs`` with
+The problem is that of :mod:`controllers.qp.base`. Before solving, the problem is Jacobi-scaled, ``x = D xs`` with
 ``D = diag(H)^-1/2``, so that the scaled Hessian has a unit diagonal: the MPC Hessians of this
 project have entries of order 1e-4 (torques in [N m]) and an absolute dual-residual tolerance
 would otherwise leave the solution uncertain by ``eps / lambda_min(H)``.
@@ -13,59 +10,27 @@ would otherwise leave the solution uncertain by ``eps / lambda_min(H)``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
+from controllers.qp import kernels
+from controllers.qp.base import (
+    DAQP,
+    GOLDFARB_IDNANI,
+    PROXSUITE,
+    QpSolution,
+    QpSolveError,
+    check_solver,
+    installed_solvers,
+)  # fmt: skip
 from models.errors import ConfigError
-from models.validation import all_finite
 
-PROXSUITE = "proxsuite"
-"""The name of the built-in proxsuite dense backend (distinct from qpsolvers' 'proxqp')."""
-DAQP = "daqp"
-"""DAQP called directly (its Python module), not through qpsolvers: the same solver, less overhead."""
-GOLDFARB_IDNANI = "goldfarb-idnani"
-"""The compiled dual active-set solver of :mod:`models.fast.qp` (needs numba; exact on its active set)."""
 DAQP_INF = 1e30
 """DAQP's infinity: bounds at or beyond it are inactive."""
 RETRY_EPS_ABS = 1e-9
 """Tolerance of ProxsuiteDense's one cold retry after an unsolved warm-started attempt."""
 MAX_ITER_IN = 20
 """ProxQP inner iterations per outer one (normal MPC solves need 1-3): bounds a stalled solve's time."""
-
-
-def installed_solvers() -> tuple[str, ...]:
-    """Names accepted as ``MpcConfig.solver``: 'proxsuite', 'goldfarb-idnani' (with numba), plus qpsolvers'
-    solvers.
-
-    'daqp' (when installed) is called directly, not through qpsolvers.
-    """
-    from models.fast import AVAILABLE
-
-    own = (PROXSUITE, GOLDFARB_IDNANI) if AVAILABLE else (PROXSUITE,)
-    try:
-        import qpsolvers
-    except ImportError:  # pragma: no cover - qpsolvers is a declared dependency
-        return own
-    return (*own, *sorted(qpsolvers.available_solvers))
-
-
-def check_solver(name: str) -> None:
-    """Raise a ConfigError naming ``solver`` unless ``name`` is an installed backend.
-
-    The built-in backends are accepted without importing qpsolvers (and scipy, about 0.2 s in every
-    fresh process): proxsuite is a declared dependency, goldfarb-idnani needs numba.
-    """
-    if name == PROXSUITE:
-        return
-    if name == GOLDFARB_IDNANI:
-        from models.fast import AVAILABLE
-
-        if AVAILABLE:
-            return
-    names = installed_solvers()
-    if not isinstance(name, str) or name not in names:
-        raise ConfigError(f"solver: {name!r} is not an installed QP solver; installed: {', '.join(names)}")
 
 
 def _lapack_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -106,62 +71,13 @@ ACTIVE_TOL = 1e-7
 point meets that bound b within ACTIVE_TOL (1 + |b|) (scaled variables; ProxQP stops at 1e-11)."""
 
 
-def _feasible(  # noqa: E741 - l, u: the rows' bounds, as everywhere here
-    C: np.ndarray, l: np.ndarray, u: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.ndarray
-) -> bool:
-    """Whether ``x`` meets every finite bound b of the QP within FEASIBLE_TOL (1 + |b|) (NaN: False)."""
-    if not np.isfinite(x).all():
-        return False
-    v = np.concatenate([x, C @ x if len(l) else np.empty(0)])
-    lo, hi = np.concatenate([lb, l]), np.concatenate([ub, u])  # infinite bounds pass every test
-    above = np.all(v >= lo - FEASIBLE_TOL * (1.0 + np.abs(lo)))
-    return bool(above and np.all(v <= hi + FEASIBLE_TOL * (1.0 + np.abs(hi))))
-
-
-def tight_multipliers(
-    C: np.ndarray, l: np.ndarray, u: np.ndarray, lb: np.ndarray, ub: np.ndarray, x: np.ndarray, z: np.ndarray
-) -> np.ndarray:
-    """``z`` with the multipliers of the bounds that ``x`` does not meet (ACTIVE_TOL) set to zero.
-
-    ProxQP leaves small nonzero multipliers on rows that are not active at its answer. Taken into
-    the polish's active set they pinned the polished point to a bound it does not touch, the polish
-    was refused, and ProxQP's raw answer went on, with its alignment-dependent rounding: the same
-    run gave ISEs differing by 1e-12 from one process to the next (in 31 of 665 rows of the arms'
-    robustness cut, with status flips in diverging runs).
-    """
-    n, n_in = len(x), len(l)
-    act = np.flatnonzero(z[: n_in + n])
-    if act.size == 0:
-        return z
-    zt = z.copy()
-    Cx = C @ x if n_in else np.empty(0)
-    for i in act.tolist():
-        if i < n_in:
-            r, b = Cx[i], (u[i] if z[i] > 0 else l[i])
-        else:
-            j = i - n_in
-            r, b = x[j], (ub[j] if z[i] > 0 else lb[j])
-        if not abs(r - b) <= ACTIVE_TOL * (1.0 + abs(b)):
-            zt[i] = 0.0
-    return zt
-INTERIOR_MARGIN = 1e-8
-"""ProxsuiteDense's compiled path takes the unconstrained minimiser as the answer, without calling
-ProxQP, when it misses every finite bound b by more than INTERIOR_MARGIN (1 + |b|) (scaled variables)."""
-INTERIOR = "interior"
-"""QpSolution.status of such an answer (0 iterations)."""
 
 
 def polish(
-    H: np.ndarray,
-    g: np.ndarray,
-    C: np.ndarray,
-    l: np.ndarray,
-    u: np.ndarray,
-    lb: np.ndarray,
-    ub: np.ndarray,
-    x: np.ndarray,
-    z: np.ndarray,
-) -> np.ndarray:
+    H: np.ndarray, g: np.ndarray, C: np.ndarray, l: np.ndarray, u: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+    x: np.ndarray, z: np.ndarray, zt: np.ndarray | None = None, K: np.ndarray | None = None,
+    rhs: np.ndarray | None = None,
+) -> np.ndarray:  # fmt: skip
     """The exact solution on ProxQP's active set, or ``x`` itself if that set does not check out.
 
     ProxQP's iterates carry rounding that depends on where its buffers happen to be aligned in
@@ -169,66 +85,29 @@ def polish(
     next. Solving the equality-constrained KKT system on the active set read off the multipliers
     ``z`` (general rows first, then the box, as ProxQP orders them; z > 0 at an upper, z < 0 at a
     lower bound) gives a point that depends only on the problem and that set: runs are then
-    bit-for-bit repeatable. The polished point is kept only if it stays within POLISH_TOL of ``x``.
-    Rows whose multiplier points at an infinite bound, or at a bound that ``x`` does not meet
-    (:func:`tight_multipliers`), are left out of the set.
+    bit-for-bit repeatable. Rows whose multiplier points at an infinite bound, or at a bound that
+    ``x`` does not meet within ACTIVE_TOL (ProxQP leaves small multipliers on inactive rows), are left
+    out of the set (:func:`controllers.qp.kernels.tight_multipliers`). The polished point is kept if it
+    stays within POLISH_TOL of ``x``, or, with no active bound (then it is the exact unconstrained
+    minimiser), if it meets every bound within FEASIBLE_TOL. ``zt``, ``K``, ``rhs``: buffers.
     """
-    z = tight_multipliers(C, l, u, lb, ub, x, z)
     n, n_in = len(x), len(l)
-    act = np.flatnonzero(z[: n_in + n])
-    if act.size == 0:
-        try:
-            xp = np.linalg.solve(H, -g)
-        except np.linalg.LinAlgError:
-            return x
-    else:
-        rows_c = act[act < n_in]
-        rows_b = act[act >= n_in] - n_in
-        A = np.concatenate([C[rows_c], np.eye(n)[rows_b]])
-        b = np.concatenate(
-            [
-                np.where(z[rows_c] > 0, u[rows_c], l[rows_c]),
-                np.where(z[n_in + rows_b] > 0, ub[rows_b], lb[rows_b]),
-            ]
-        )
-        finite = np.isfinite(b)
-        if not finite.all():
-            # A multiplier that points at an infinite bound is noise on a row that cannot be active
-            # (a degenerate, near-zero-width band): the row is left out of the active set.
-            A, b = A[finite], b[finite]
-        m = len(b)
-        K = np.zeros((n + m, n + m))
-        K[:n, :n] = H
-        K[:n, n:] = A.T
-        K[n:, :n] = A
-        try:
-            xp = np.linalg.solve(K, np.concatenate([-g, b]))[:n]
-        except np.linalg.LinAlgError:
-            return x
-    # ProxQP's x is feasible to its tolerance, so a point this close to it is feasible to about
-    # POLISH_TOL times the row norms of C; NaN compares False, so a non-finite xp is refused too.
-    # With no active bound xp is the exact unconstrained minimiser: the solution if feasible (FEASIBLE_TOL).
-    if np.abs(xp - x).max() <= POLISH_TOL or (act.size == 0 and _feasible(C, l, u, lb, ub, xp)):
+    zt = np.empty(n_in + n) if zt is None else zt
+    K = np.empty((2 * n + n_in, 2 * n + n_in)) if K is None else K
+    rhs = np.empty(2 * n + n_in) if rhs is None else rhs
+    kernels.tight_multipliers(C, l, u, lb, ub, x, z, ACTIVE_TOL, zt)
+    m = kernels.polish_system(H, g, C, l, u, lb, ub, zt, K, rhs)
+    if m < 0:
+        return x
+    try:
+        xp = _lapack_solve(K[:m, :m], rhs[:m])[:n]
+    except np.linalg.LinAlgError:
+        return x
+    if _within(xp, x, POLISH_TOL):
+        return xp
+    if m == n and kernels.strictly_inside(C, l, u, lb, ub, xp, -FEASIBLE_TOL):
         return xp
     return x
-
-
-class QpSolveError(RuntimeError):
-    """A QP backend did not return a finite solution (the message says why)."""
-
-
-@dataclass(slots=True)
-class QpSolution:
-    """A QP backend's answer."""
-
-    x: np.ndarray
-    """Primal solution in the original (unscaled) variables, (n,)."""
-    status: str
-    """Backend status, e.g. 'PROXQP_SOLVED' or 'found'."""
-    iterations: int
-    """Backend iterations (0 when the backend does not report them)."""
-    note: str | None = None
-    """What a backend had to do beyond its normal solve (a retry, another solver), or None."""
 
 
 class ProxsuiteDense:
@@ -244,31 +123,15 @@ class ProxsuiteDense:
 
     name = PROXSUITE
 
-    def __init__(
-        self,
-        n: int,
-        n_in: int,
-        eps_abs: float = 1e-11,
-        max_iter: int = 50,
-        compiled: bool = False,
-        interior: bool = False,
-    ) -> None:
+    def __init__(self, n: int, n_in: int, eps_abs: float = 1e-11, max_iter: int = 50) -> None:
         from proxsuite import proxqp
 
         self._proxqp = proxqp
-        self._fq = None
-        self._try_interior = compiled and interior
-        if compiled:  # the scaling and the polish as kernels (models.fast.qp), into buffers kept here
-            from models.fast import qp as fq
-
-            self._fq = fq
-            self._buf = (
-                np.empty(n), np.empty((n, n)), np.empty(n), np.empty((n_in, n)), np.empty(n), np.empty(n)
-            )
-            self._K = np.empty((2 * n + n_in, 2 * n + n_in))
-            self._rhs = np.empty(2 * n + n_in)
-            self._z0 = np.zeros(n_in + n)  # no active constraint: the polish system is H y = -g
-            self._zt = np.empty(n_in + n)  # the multipliers of the bounds ProxQP's answer meets
+        # The scaling and the polish's KKT system are kernels (controllers.qp.kernels), into buffers kept here.
+        self._buf = (np.empty(n), np.empty((n, n)), np.empty(n), np.empty((n_in, n)), np.empty(n), np.empty(n))
+        self._K = np.empty((2 * n + n_in, 2 * n + n_in))
+        self._rhs = np.empty(2 * n + n_in)
+        self._zt = np.empty(n_in + n)  # the multipliers of the bounds ProxQP's answer meets
         self.n, self.n_in = n, n_in
         self._eps_abs, self._max_iter = eps_abs, max_iter
         self._solved = proxqp.QPSolverOutput.PROXQP_SOLVED
@@ -302,45 +165,8 @@ class ProxsuiteDense:
         return qp
 
     def _polish(self, H, g, C, l, u, lb, ub, x, z):  # noqa: ANN001, ANN202
-        """:func:`polish` with the KKT system built by a kernel (the same numbers: numpy does the solve)."""
-        zt = self._zt
-        self._fq.tight_multipliers(C, l, u, lb, ub, x, z, ACTIVE_TOL, zt)
-        m = self._fq.polish_system(H, g, C, l, u, lb, ub, zt, self._K, self._rhs)
-        if m < 0:
-            return x
-        try:
-            xp = _lapack_solve(self._K[:m, :m], self._rhs[:m])[: len(x)]
-        except np.linalg.LinAlgError:
-            return x
-        if _within(xp, x, POLISH_TOL):
-            return xp
-        # no active bound: the exact unconstrained minimiser, kept if feasible (FEASIBLE_TOL)
-        if m == self.n and self._fq.strictly_inside(C, l, u, lb, ub, xp, -FEASIBLE_TOL):
-            return xp
-        return x
-
-    def _interior(self, H, g, C, l, u, lb, ub):  # noqa: ANN001, ANN202
-        """The unconstrained minimiser ``-H^-1 g`` of the scaled problem if it lies strictly inside every
-        bound (INTERIOR_MARGIN), else None.
-
-        A strictly convex QP whose unconstrained minimiser is feasible has it as its only solution,
-        with every multiplier zero. That is the point :meth:`_polish` computes from ProxQP's answer
-        on an empty active set, by the same system and the same numpy solve, so this answer is the
-        same to the last bit. Most MPC samples have no active limit, and this skips ProxQP's call
-        (20-50 us) for them.
-
-        What it does change is ProxQP's warm start for the next QP (an older result). After the
-        polish that moves later answers only by rounding (another active set near a degenerate
-        bound, or a refused polish); MPC-NPLn's ISEs move by 1e-12 at most. MPC-NO's SQP turns such
-        rounding into other iterates within its tolerance (ISE up to 3e-9 relative on the paper's
-        step runs), so its layouts do not use it (``Layout(interior_qp=False)``).
-        """
-        m = self._fq.polish_system(H, g, C, l, u, lb, ub, self._z0, self._K, self._rhs)
-        try:
-            xs = _lapack_solve(self._K[:m, :m], self._rhs[:m])[: self.n]
-        except np.linalg.LinAlgError:
-            return None
-        return xs if self._fq.strictly_inside(C, l, u, lb, ub, xs, INTERIOR_MARGIN) else None
+        """:func:`polish` into this backend's buffers."""
+        return polish(H, g, C, l, u, lb, ub, x, z, self._zt, self._K, self._rhs)
 
     def reset(self) -> None:
         """Forget the warm start (a fresh problem object: init() alone keeps the previous result)."""
@@ -364,22 +190,8 @@ class ProxsuiteDense:
         cold start at the looser ``RETRY_EPS_ABS``, then by daqp (an exact active-set method) if it
         is installed; the answer's ``note`` says so. Otherwise a QpSolveError is raised.
         """
-        fq = self._fq
-        if fq is None:
-            d = 1.0 / np.sqrt(np.diagonal(H))
-            Hs = H * d[:, None] * d
-            gs = g * d
-            Cs = C * d
-            lbs = lb / d
-            ubs = ub / d
-        else:
-            d, Hs, gs, Cs, lbs, ubs = self._buf
-            fq.scale(H, g, C, lb, ub, d, Hs, gs, Cs, lbs, ubs)
-            xs = self._interior(Hs, gs, Cs, l, u, lbs, ubs) if self._try_interior else None
-            if xs is not None:
-                x = xs * d
-                if all_finite(x):
-                    return QpSolution(x, INTERIOR, 0)
+        d, Hs, gs, Cs, lbs, ubs = self._buf
+        kernels.scale(H, g, C, lb, ub, d, Hs, gs, Cs, lbs, ubs)
         qp = self._qp
         if self._initialised:
             qp.update(H=Hs, g=gs, C=Cs, l=l, u=u, l_box=lbs, u_box=ubs)
@@ -394,12 +206,8 @@ class ProxsuiteDense:
         info = qp.results.info
         status = info.status
         if status == self._solved:
-            if fq is None:
-                xs = polish(Hs, gs, Cs, l, u, lbs, ubs, qp.results.x, qp.results.z)
-            else:
-                xs = self._polish(Hs, gs, Cs, l, u, lbs, ubs, qp.results.x, qp.results.z)
-            x = xs * d
-            if all_finite(x):
+            x = self._polish(Hs, gs, Cs, l, u, lbs, ubs, qp.results.x, qp.results.z) * d
+            if np.isfinite(x).all():
                 return QpSolution(x, status.name, int(info.iter))
         self.reset()  # a failed solve must not seed the next warm start
         first = f"proxsuite {status.name}"
@@ -414,9 +222,7 @@ class ProxsuiteDense:
         if rinfo.status == self._solved:
             # Polished like a first solve: at the looser tolerance the answer can sit 1e-9 outside a
             # bound, which the exact solution on its active set does not (nor varies between processes).
-            rx, rz = retry.results.x, retry.results.z
-            xs = polish(Hs, gs, Cs, l, u, lbs, ubs, rx, rz) if fq is None else self._polish(Hs, gs, Cs, l, u, lbs, ubs, rx, rz)
-            x = xs * d
+            x = self._polish(Hs, gs, Cs, l, u, lbs, ubs, retry.results.x, retry.results.z) * d
         else:
             x = retry.results.x * d
         if rinfo.status == self._solved and np.isfinite(x).all():
@@ -541,7 +347,7 @@ class DaqpDirect(QpsolversBackend):
 
 
 class GoldfarbIdnani:
-    """The compiled Goldfarb-Idnani dual active-set solver (:func:`models.fast.qp.gi_solve`), as a backend.
+    """The compiled Goldfarb-Idnani dual active-set solver (:func:`controllers.qp.kernels.gi_solve`), as a backend.
 
     Exact on its final active set (recomputed from scratch), so its answers depend only on the
     problem; strictly convex problems only (H > 0), as every MPC QP here is.
@@ -550,9 +356,6 @@ class GoldfarbIdnani:
     name = GOLDFARB_IDNANI
 
     def __init__(self, n: int, n_in: int) -> None:
-        from models.fast import qp as fq
-
-        self._fq = fq
         self.n, self.n_in = n, n_in
 
     def reset(self) -> None:
@@ -570,26 +373,21 @@ class GoldfarbIdnani:
     ) -> QpSolution:
         """Solve with one kernel call."""
         x = np.empty(self.n)
-        status, iters = self._fq.gi_solve(H, g, C, l, u, lb, ub, x)
-        if status != self._fq.GI_OK:
-            raise QpSolveError(f"{GOLDFARB_IDNANI}: {self._fq.GI_STATUS[status]}")
+        status, iters = kernels.gi_solve(H, g, C, l, u, lb, ub, x)
+        if status != kernels.GI_OK:
+            raise QpSolveError(f"{GOLDFARB_IDNANI}: {kernels.GI_STATUS[status]}")
         return QpSolution(x, "solved", int(iters))
 
 
 def make_backend(
-    name: str, n: int, n_in: int, eps_abs: float = 1e-11, compiled: bool = False, interior: bool = False
+    name: str, n: int, n_in: int, eps_abs: float = 1e-11
 ) -> ProxsuiteDense | DaqpDirect | GoldfarbIdnani | QpsolversBackend:
-    """The backend called ``name`` for a problem with ``n`` variables and ``n_in`` rows of C.
-
-    ``compiled``: run the proxsuite backend's scaling and polish system as kernels (the same numbers).
-    ``interior`` (with ``compiled``): let it answer with the unconstrained minimiser when that is
-    strictly feasible, without calling ProxQP (:meth:`ProxsuiteDense._interior`).
-    """
+    """The backend called ``name`` for a problem with ``n`` variables and ``n_in`` rows of C."""
     check_solver(name)
     if not (math.isfinite(eps_abs) and eps_abs > 0.0):
         raise ConfigError(f"qp_eps_abs: must be a finite number > 0, got {eps_abs!r}")
     if name == PROXSUITE:
-        return ProxsuiteDense(n, n_in, eps_abs, compiled=compiled, interior=interior)
+        return ProxsuiteDense(n, n_in, eps_abs)
     if name == DAQP:
         return DaqpDirect(n, n_in)
     if name == GOLDFARB_IDNANI:

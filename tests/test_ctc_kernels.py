@@ -1,4 +1,5 @@
-"""The compiled CTC-PID law (models/fast/ctc.py) gives the reference law's torques and states bit for bit."""
+"""The CTC kernels (controllers/ctc/kernels.py): their Python source gives the compiled bits, a chain's terms
+equal Pinocchio's, the records, and the first step of a fresh process."""
 
 from __future__ import annotations
 
@@ -12,11 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("numba")
-
-from controllers import ctc  # noqa: E402
-from controllers.base import Diagnostics, Reference, StepResult  # noqa: E402
-from controllers.ctc import CtcPid, CtcPid2dof, CtcPid2dofConfig, CtcPidConfig  # noqa: E402
+from controllers.base import Diagnostics, Reference, StepResult
+from controllers.ctc import CtcPid, CtcPid2dof, CtcPid2dofConfig, CtcPidConfig
+from controllers.ctc import controller as cc
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,9 +29,9 @@ ROOT = Path(__file__).resolve().parents[1]
         (CtcPid2dof, {"anti_windup": True, "feedforward": False}),
     ],
 )
-def test_compiled_law_is_bit_identical(cls, cfg):
-    """Over 2000 random states and references (saturating ones too) torque, active set, integral and filter
-    agree."""
+def test_the_python_source_gives_the_compiled_bits(cls, cfg):
+    """kernel = 'python' (the entry kernel's py_func): over 2000 random states and references (saturating
+    ones too) torque, active set, integral and filter agree with the compiled law bit for bit."""
     config_cls = CtcPidConfig if cls is CtcPid else CtcPid2dofConfig
     ref_ctrl = cls(config_cls(kernel="python", **cfg))
     fast = cls(config_cls(kernel="compiled", **cfg))
@@ -46,12 +45,11 @@ def test_compiled_law_is_bit_identical(cls, cfg):
         Q = rng.uniform(-3.0, 3.0, (1, 2))
         ref = Reference(Q, 2.0 * Q, 5.0 * Q)
         a = ref_ctrl.step(x, ref)
-        b = fast.step(x, ref) if rng.random() < 0.5 else cls.step(fast, x, ref)  # the closure, or the class's
+        b = fast.step(x, ref)
         np.testing.assert_array_equal(b.u, a.u)
         assert b.diagnostics.active == a.diagnostics.active and b.diagnostics.status == a.diagnostics.status
         assert fast.integral == ref_ctrl.integral
-        if cls is CtcPid2dof:
-            assert fast.prefilter.state == ref_ctrl.prefilter.state
+        np.testing.assert_array_equal(fast.prefilter_state, ref_ctrl.prefilter_state)
 
 
 def test_non_finite_state_fails_as_the_reference_does():
@@ -80,10 +78,11 @@ def _fields_equal(a, b) -> bool:
 
 
 def test_fast_records_equal_the_dataclasses():
-    """The compiled law's record builder gives the same StepResult and Diagnostics as their constructors."""
+    """The law's record builders give the same StepResult and Diagnostics as their constructors."""
     u = np.array([1.0, -2.0])
     for active in ((), ("u_max[0]",), ("u_max[0]", "u_max[1]")):
-        fast = ctc._ok_result(u, active, 1.5)
+        d = cc._diagnostics("ok", 0, active, 0.0, 0.0, 1.5, None, None, math.nan, False)
+        fast = cc._result(u, d)
         slow = StepResult(u=u, diagnostics=Diagnostics(active=active, t_opt_us=1.5))
         assert type(fast) is StepResult and fast.u is u
         assert _fields_equal(fast.diagnostics, slow.diagnostics)
@@ -95,11 +94,31 @@ def test_fast_records_equal_the_dataclasses():
             fast.diagnostics.status = "failed"
 
 
-def test_only_the_compiled_law_binds_its_step():
-    """The compiled controller's step is its kernel closure; the reference path keeps the class's method."""
-    for cls, cfg in ((CtcPid, CtcPidConfig), (CtcPid2dof, CtcPid2dofConfig)):
-        assert "step" in vars(cls(cfg(kernel="compiled")))
-        assert "step" not in vars(cls(cfg(kernel="python")))
+def test_a_chains_terms_equal_pinocchios(menagerie):
+    """On the Panda the kernel's M(q) and C qd + Fv qd + g (the composite-rigid-body pass) give the torque of
+    the law with Pinocchio's M and bias to 1e-9 relative, saturated joints included."""
+    from controllers.ctc import kernels as kc
+    from models.robots import load_robot
+
+    robot = load_robot("menagerie:franka_emika_panda").controller_model()
+    n = robot.n
+    ctrl = CtcPid(CtcPidConfig(alpha=(20.0,) * n), 0.001, robot)
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        x = np.concatenate([rng.uniform(-1.5, 1.5, n), rng.uniform(-2.0, 2.0, n)])
+        M, h = np.empty((n, n)), np.empty(n)
+        kc.terms(robot.kernel_constants(), n, x, M, h)
+        np.testing.assert_allclose(M, robot.mass_matrix(x[:n]), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(h, robot.bias(x[:n], x[n:]) + robot.fv * x[n:], rtol=1e-10, atol=1e-10)
+        Q = x[:n][None] + rng.uniform(-0.1, 0.1, (1, n))
+        ref = Reference(Q, 0 * Q, 0 * Q)
+        ctrl.reset(x)
+        got = ctrl.step(x, ref).u
+        ctrl._P = None  # the same controller on Pinocchio's terms
+        ctrl.reset(x)
+        want = ctrl.step(x, ref).u
+        ctrl._P = robot.kernel_constants()
+        np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.abs(robot.u_max).max())
 
 
 def test_successive_torques_are_distinct_arrays():
@@ -119,7 +138,7 @@ import time
 import numpy as np
 from controllers.base import Reference
 from controllers.ctc import CtcPid, CtcPid2dof
-from models.fast import ctc as fast_ctc
+from controllers.ctc import kernels as fast_ctc
 Q = np.array([[0.1, 0.2]])
 ref = Reference(Q, 0 * Q, 0 * Q)
 x = np.array([0.0, 0.0, 0.1, 0.0])
