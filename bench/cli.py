@@ -272,9 +272,9 @@ def _cmd_run(a: argparse.Namespace) -> int:
     result = run(spec)
     m = result.metrics
     if a.rrd or a.spawn:
-        from bench import rerun_log
+        from bench.rerun import log_run
 
-        rerun_log.log_run(result, rrd=a.rrd, spawn=a.spawn)
+        log_run(result, rrd=a.rrd, spawn=a.spawn)
     if a.json:
         doc = {
             "status": result.status,
@@ -351,9 +351,9 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
     on_result = None
     rec = None
     if a.rrd:
-        from bench import rerun_log
+        from bench.rerun import SweepRecorder
 
-        rec = rerun_log.SweepRecorder(a.rrd)
+        rec = SweepRecorder(a.rrd)
         on_result = rec.add
     engine = None
     if a.engine == "dask":
@@ -553,12 +553,25 @@ def _cmd_perf_peers(a: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_view(a: argparse.Namespace) -> int:
-    from bench import rerun_log
+VIEW_EXIT_CODES = """\
+exit codes:
+  0  the viewer was closed (or --screenshot written)
+  2  bad input: no such file, a folder, not a Rerun recording, a bad --screenshot or --size
+  3  the viewer cannot start (no display: use --screenshot, xvfb-run, or open the file elsewhere)
+"""
 
-    if Path(a.file).is_dir():
-        raise EddmError(f"view: {a.file} is a folder, not a Rerun file; pass the .rrd written by run --rrd")
-    return int(rerun_log.view(a.file) or 0)
+
+def _cmd_view(a: argparse.Namespace) -> int:
+    from bench.rerun import viewer
+
+    try:
+        if a.screenshot:
+            print(viewer.screenshot(a.file, a.screenshot, size=viewer.parse_size(a.size)))
+            return 0
+        return viewer.view(a.file)
+    except viewer.ViewerError as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return viewer.EXIT_NO_VIEWER
 
 
 def _cmd_figures(a: argparse.Namespace) -> int:
@@ -727,8 +740,16 @@ def build_parser() -> argparse.ArgumentParser:
         "worktree of the commit to compare with), each sweep in a fresh interpreter, alternating",
     )
     f.set_defaults(func=_cmd_perf)
-    v = sub.add_parser("view", help="open a .rrd recording in the Rerun viewer")
+    v = sub.add_parser(
+        "view", help="open a .rrd recording in the Rerun viewer", epilog=VIEW_EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     v.add_argument("file", help=".rrd written by run --rrd or sweep --rrd")
+    v.add_argument(
+        "--screenshot", default=None, metavar="PNG",
+        help="write a picture of the viewer to PNG and exit (under xvfb-run when there is no display)",
+    )
+    v.add_argument("--size", default="1600x1000", help="--screenshot: window size in logical pixels")
     v.set_defaults(func=_cmd_view)
 
     fg = sub.add_parser("figures", help="draw the paper's Figures 5-12 as PNGs (needs the figures extra)")

@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 
 JOINT_COLORS = ("#4073bf", "#d99933", "#4ca050", "#17a5be", "#8c564b", "#da70b4", "#a0a028", "#5f5f96")
 """Joint colours, cycled for more joints: joint 1 blue, joint 2 orange (the link colours of
-models/eddm.xml), the rest as in the Rerun logs (bench.rerun_log.JOINT_COLORS)."""
+models/eddm.xml), the rest as in the Rerun logs (bench.rerun.style.JOINT_COLORS)."""
 REF_COLORS = ("#173566", "#7a4a0c", "#1f5a22", "#0a5866", "#4a2c26", "#7a2f60", "#55550f", "#2c2c55")
 """References: the joint colours, darker, drawn dashed on top of the measured positions."""
 LIMIT_COLOR = "#c83c3c"

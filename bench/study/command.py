@@ -166,7 +166,7 @@ def _replay(study, run_id: str, rrd: str | None) -> int:  # noqa: ANN001
     }
     print(json.dumps(doc, indent=1, default=float))
     if rrd:
-        from bench import rerun_log
+        from bench.rerun import log_run
 
-        rerun_log.log_run(result, rrd=rrd)
+        log_run(result, rrd=rrd)
     return 0
