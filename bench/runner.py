@@ -19,7 +19,7 @@ import numpy as np
 from bench import metrics
 from bench.scenarios import Scenario
 from controllers.base import Diagnostics, Reference
-from controllers.registry import Context, make_config, make_controller, resolve_options
+from controllers.registry import Context, find_name, make_config, make_controller, resolve_options
 from models.errors import ConfigError  # noqa: F401 - re-exported for callers of the runner
 
 if TYPE_CHECKING:
@@ -60,9 +60,9 @@ class RunSpec:
 
     @staticmethod
     def make(algo: str, scenario: Scenario, **options: Any) -> RunSpec:
-        """A spec from keyword options (an option left out takes its default)."""
+        """A spec from keyword options (an option left out takes its default); ``algo`` in any case."""
         opts = tuple(sorted((k, _frozen(v)) for k, v in options.items()))
-        return RunSpec(algo, scenario, opts)
+        return RunSpec(find_name(algo) or algo, scenario, opts)
 
     def context(self) -> Context:
         """What the controller's per-scenario defaults depend on."""

@@ -11,6 +11,7 @@ load too.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -182,12 +183,34 @@ def algorithms() -> tuple[str, ...]:
     return tuple(entries())
 
 
+def find_name(algo: str) -> str | None:
+    """The registered name of ``algo``, matched regardless of case ('MPC-NPLn' is 'mpc-npln'), or None."""
+    if not isinstance(algo, str):
+        return None
+    known = entries()
+    if algo in known:
+        return algo
+    folded = {name.casefold(): name for name in known}
+    return folded.get(algo.strip().casefold())
+
+
+def canonical_name(algo: str) -> str:
+    """:func:`find_name`, or a ConfigError listing the valid names with the nearest one ("did you mean")."""
+    found = find_name(algo)
+    if found is not None:
+        return found
+    names = algorithms()
+    hint = ""
+    if isinstance(algo, str):
+        folded = {name.casefold(): name for name in names}
+        close = difflib.get_close_matches(algo.strip().casefold(), list(folded), n=1, cutoff=0.6)
+        hint = f" (did you mean {folded[close[0]]!r}?)" if close else ""
+    raise ConfigError(f"algo: unknown algorithm {algo!r}{hint}; valid: {', '.join(names)}")
+
+
 def entry(algo: str) -> Entry:
-    """The entry of an algorithm, or a ConfigError listing the valid names."""
-    found = entries().get(algo) if isinstance(algo, str) else None
-    if found is None:
-        raise ConfigError(f"algo: unknown algorithm {algo!r}; valid: {', '.join(algorithms())}")
-    return found
+    """The entry of an algorithm (any case), or a ConfigError listing the valid names."""
+    return entries()[canonical_name(algo)]
 
 
 def config_class(algo: str) -> type:

@@ -95,3 +95,13 @@ def test_out_folder_of_another_grid_is_refused(tmp_path, capsys):
     assert main(["sweep", "--grid", str(g2), "--out", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "out:" in err and "different grid" in err
+
+
+def test_algo_in_any_case_runs_and_a_typo_gets_did_you_mean(capsys):
+    """`--algo MPC-NPLn` runs mpc-npln; `--algo MPC-NPLm` is refused with "did you mean 'mpc-npln'"."""
+    short = ["--t-end", "0.2", "--changes", "0.05", "--levels", "0,0;0.1,0.1"]
+    assert main(["run", "--algo", "MPC-NPLn", *short]) == 0
+    assert capsys.readouterr().out.startswith("mpc-npln | ")
+    assert main(["run", "--algo", "MPC-NPLm", *short]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "did you mean 'mpc-npln'?" in err

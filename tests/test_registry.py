@@ -135,3 +135,18 @@ def test_register_and_unregister(monkeypatch):
         registry.unregister("mpc-no")
     registry.unregister("hold")
     assert "hold" not in registry.algorithms()
+
+
+def test_algorithm_names_ignore_case_and_suggest_the_nearest():
+    """'MPC-NPLn' (as the prose writes it) is mpc-npln, also in a spec's label; a typo names the nearest."""
+    assert registry.canonical_name("MPC-NPLn") == "mpc-npln"
+    assert entry("CTC-PID").name == "ctc-pid"
+    spec = RunSpec.make("MPC-NPLn", Scenario())
+    assert spec.algo == "mpc-npln" and spec.label().startswith("mpc-npln |")
+    assert spec.run_id() == RunSpec.make("mpc-npln", Scenario()).run_id()
+    did_you_mean = r"^algo: unknown algorithm 'mpc-nplm' \(did you mean 'mpc-npln'\?\); valid: "
+    with pytest.raises(ConfigError, match=did_you_mean):
+        registry.canonical_name("mpc-nplm")
+    with pytest.raises(ConfigError, match=r"^algo: unknown algorithm 'zzz'; valid: ") as err:
+        entry("zzz")
+    assert "did you mean" not in str(err.value)
