@@ -471,6 +471,7 @@ def _cmd_perf(a: argparse.Namespace) -> int:
         raise EddmError(f"grid-baseline: {a.grid_baseline} is not a checkout of this project (no bench/)")
     if a.peers:
         return _cmd_perf_peers(a)
+    timed_runs = 1 if a.timed_runs is None else a.timed_runs
     if a.what in ("plants", "all"):
         from bench import perf_plants
 
@@ -479,7 +480,7 @@ def _cmd_perf(a: argparse.Namespace) -> int:
         from bench import perf_controllers
 
         compile_s = perf_controllers.compile_seconds()
-        rows = perf_controllers.run_all(samples=a.samples, repeats=a.timed_runs, arms=not a.no_arms)
+        rows = perf_controllers.run_all(samples=a.samples, repeats=timed_runs, arms=not a.no_arms)
         if a.json:
             print(json.dumps(rows, indent=1, default=float))
         else:
@@ -490,7 +491,7 @@ def _cmd_perf(a: argparse.Namespace) -> int:
     if a.grid:
         from bench import perf_controllers
 
-        g = perf_controllers.grid_wall_time(jobs=2, repeats=a.timed_runs, baseline=a.grid_baseline)
+        g = perf_controllers.grid_wall_time(jobs=2, repeats=timed_runs, baseline=a.grid_baseline)
         print(json.dumps(g, indent=1) if a.json else (
             f"paper grid ({g['runs']} runs, {g['jobs']} jobs): kernel python {g['python_s']:.1f} s, "
             f"compiled {g['compiled_s']:.1f} s, ratio {g['ratio']:.2f}"
@@ -523,17 +524,19 @@ def _cmd_perf_peers(a: argparse.Namespace) -> int:
     if bad or not refs:
         raise EddmError(f"refs: must be references from {', '.join(REFERENCES)} separated by commas, got {a.refs!r}")
     compile_s = pc.compile_seconds()
-    rows = pc.peers_table(base, repeats=a.timed_runs if a.timed_runs > 1 else 3, only=a.only, refs=refs,
+    rounds = 3 if a.timed_runs is None else a.timed_runs  # --timed-runs honoured, 3 when not given
+    rows = pc.peers_table(base, repeats=rounds, only=a.only, refs=refs,
                           options=opts, progress=not a.json)  # fmt: skip
     goals = pc.targets(rows, refs[0])
     arm_rows: list[dict] = []
     why = None if a.no_arms else pc.arms_available()
     if not a.no_arms and why is None:
-        arm_rows = pc.run_arm_cases(repeats=a.timed_runs if a.timed_runs > 1 else 3)
+        arm_rows = pc.run_arm_cases(repeats=rounds)
         goals += pc.arm_targets(arm_rows)
     grid = None
     if a.grid:
-        grid = pc.grid_wall_time(jobs=2, repeats=a.timed_runs, baseline=a.grid_baseline)
+        grid_runs = 1 if a.timed_runs is None else a.timed_runs
+        grid = pc.grid_wall_time(jobs=2, repeats=grid_runs, baseline=a.grid_baseline)
         goals.append(pc.grid_target(grid))
         if a.grid_baseline:
             goals.append(pc.grid_baseline_target(grid))
@@ -709,7 +712,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--what", default="all", choices=("plants", "controllers", "all"))
     f.add_argument("--repeats", type=int, default=5, help="plant benchmark repeats")
     f.add_argument("--samples", type=int, default=2000, help="controller steps per algorithm (>= 100)")
-    f.add_argument("--timed-runs", type=int, default=1, help="timed runs per controller; the fastest is kept")
+    f.add_argument(
+        "--timed-runs", type=int, default=None,
+        help="timed runs per controller, the fastest kept (default 1); --peers: rounds (default 3)",
+    )
     f.add_argument(
         "--no-arms", action="store_true",
         help="skip the 7-DOF Panda at Tc = 1 ms (with --peers: its MPC cases and their 1 kHz targets)",

@@ -105,3 +105,25 @@ def test_algo_in_any_case_runs_and_a_typo_gets_did_you_mean(capsys):
     assert main(["run", "--algo", "MPC-NPLm", *short]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "did you mean 'mpc-npln'?" in err
+
+
+@pytest.mark.parametrize("given,rounds", [(None, 3), ("1", 1), ("2", 2)])
+def test_perf_peers_honours_timed_runs(given, rounds, monkeypatch):
+    """`perf --peers --timed-runs N` times N interleaved rounds (3 when not given), never silently 3."""
+    from bench import perf_controllers
+
+    seen = []
+
+    class StopError(Exception):
+        pass
+
+    def peers_table(base, repeats, **kwargs):
+        seen.append(repeats)
+        raise StopError
+
+    monkeypatch.setattr(perf_controllers, "compile_seconds", lambda: {})
+    monkeypatch.setattr(perf_controllers, "peers_table", peers_table)
+    args = ["perf", "--peers", "--no-arms"] + (["--timed-runs", given] if given else [])
+    with pytest.raises(StopError):
+        main(args)
+    assert seen == [rounds]
