@@ -31,8 +31,8 @@ def _fmt_num(v: Any, fmt: str) -> str:
 
 
 def format_grid_markdown(rows: dict[str, dict[str, Any]], prov: Provenance | None) -> str:
-    """A results table of any grid: one line per run (robot, scenario, controller) with ISE, max |e|,
-    saturation, compute median / p99 and status, grouped by robot and disturbance."""
+    """A results table of any grid: one line per run (robot, scenario with its loop delay, controller) with
+    ISE, max |e|, saturation, compute median / p99 and status, grouped by robot and disturbance."""
     lines = [f"# Results of grid `{prov.grid if prov else '?'}`", ""]
     if prov is not None:
         v = ", ".join(f"{k} {val}" for k, val in prov.versions.items())
@@ -42,16 +42,19 @@ def format_grid_markdown(rows: dict[str, dict[str, Any]], prov: Provenance | Non
             "",
         ]
     header = (
-        "| robot | dist | ref | Tc [ms] | controller | status | ISE [rad² s] | max abs e [mrad] | "
-        "saturated [%] | median [µs] | p99 [µs] | fallbacks |"
+        "| robot | dist | ref | Tc [ms] | delay [samples] | controller | status | ISE [rad² s] | "
+        "max abs e [mrad] | saturated [%] | median [µs] | p99 [µs] | fallbacks |"
     )
-    lines += [header, "|---|---|---|---:|---|---|---:|---:|---:|---:|---:|---:|"]
-    order = sorted(rows.values(), key=lambda r: (r["robot"], r["dist"], r["ref"], r["Tc"], r["label"]))
+    lines += [header, "|---|---|---|---:|---:|---|---|---:|---:|---:|---:|---:|---:|"]
+    order = sorted(
+        rows.values(), key=lambda r: (r["robot"], r["dist"], r["ref"], r["Tc"], r["label"], r["delay"])
+    )
     for r in order:
         status = r["status"] + (f" ({r['reason'][:60]})" if r["status"] == "failed" and r["reason"] else "")
         ctl = r["label"].split(" | ")[0]
         lines.append(
-            f"| {r['robot']} | {r['dist']} | {r['ref']} | {_fmt_num(r['Tc'] * 1e3, 'g')} | {ctl} | {status} | "
+            f"| {r['robot']} | {r['dist']} | {r['ref']} | {_fmt_num(r['Tc'] * 1e3, 'g')} | {r['delay']} | "
+            f"{ctl} | {status} | "
             f"{_fmt_num(r['ise'], '.4g')} | {_fmt_num(r['max_abs_error'] * 1e3, '.2f')} | "
             f"{_fmt_num(r['saturation_fraction'] * 100, '.1f')} | {_fmt_num(r['compute_us_median'], '.0f')} | "
             f"{_fmt_num(r['compute_us_p99'], '.0f')} | {r['fallbacks']} |"

@@ -99,3 +99,24 @@ def test_peers_table_pairs_each_peer_with_ours():
     assert abs(rec["rel"]) < 1e-3 and rec["within"] is True
     text = format_peers_markdown([rec])
     assert "| casadi-sqp |" in text and "1 of 1 peer runs within" in text
+
+
+def test_grid_table_tells_runs_apart_by_their_delay():
+    """Two runs that differ only in the loop delay (the delay-vs-horizon study) get a delay column, in order."""
+    from bench.results import failed_row
+    from bench.runner import RunSpec
+    from bench.scenarios import Scenario
+    from bench.tables import format_grid_markdown
+
+    rows = {}
+    for delay in (1, 0):
+        spec = RunSpec.make("mpc-npln", Scenario(Tc=0.01, delay=delay), N=10)
+        row = failed_row(spec, "") | {"status": "ok", "ise": 1e-4 * (1 + delay)}
+        rows[row["run_id"]] = row
+    lines = format_grid_markdown(rows, None).splitlines()
+    header = next(line for line in lines if line.startswith("| robot"))
+    assert "| delay [samples] |" in header
+    body = [line for line in lines if line.startswith("| eddm")]
+    assert len(body) == 2 and body[0].split(" | ")[0] == body[1].split(" | ")[0]
+    column = header.split(" | ").index("delay [samples]")
+    assert [line.split(" | ")[column] for line in body] == ["0", "1"]
