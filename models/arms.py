@@ -106,6 +106,9 @@ DATASHEET_TORQUE_LIMITS: dict[str, dict[str, float]] = {
 }
 """Torque limits [N m] by MJCF model name and joint name, used where the file gives none."""
 
+MENAGERIE_HINT = "to work offline, export MENAGERIE_ROOT=<a local copy of the mujoco_menagerie repository>"
+"""What to do when a Menagerie arm cannot be downloaded (said wherever one is skipped or fails)."""
+
 PAYLOAD_INERTIA = 1e-8
 """Rotational inertia of the payload point mass about its centre, each axis [kg m^2]."""
 
@@ -382,12 +385,13 @@ def _menagerie_file(rest: str) -> tuple[Path, str, str]:
         root = os.environ.get("MENAGERIE_ROOT")
         where = f"MENAGERIE_ROOT={root}" if root else "no MENAGERIE_ROOT set, download failed"
         raise ConfigError(
-            f"robot: cannot get menagerie:{robot_name}/{entry} ({where}): {_one_line(exc)}"
+            f"robot: cannot get menagerie:{robot_name}/{entry} ({where}): {_one_line(exc)}; {MENAGERIE_HINT}"
         ) from None
     if not path.is_file():
         raise ConfigError(
             f"robot: menagerie:{robot_name}/{entry} has no file {str(path)!r} "
-            f"(MENAGERIE_ROOT={os.environ.get('MENAGERIE_ROOT')!r} may hold only some entries)"
+            f"(MENAGERIE_ROOT={os.environ.get('MENAGERIE_ROOT')!r} may hold only some entries; "
+            "point it at a full copy of the mujoco_menagerie repository)"
         )
     name = f"menagerie:{robot_name}" if entry == default else f"menagerie:{robot_name}/{entry}"
     return path, f"menagerie:{robot_name}/{entry}", name

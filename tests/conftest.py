@@ -9,7 +9,7 @@ SHARED = Path(__file__).resolve().parents[2] / "shared"
 SHARED_TABLES = SHARED / "paper" / "tables.json"
 """The transcription in the shared folder beside the checkout (absent in a user's clone)."""
 MENAGERIE = SHARED / "menagerie"
-"""Seven mesh-free Menagerie arms for offline tests (absent in a user's clone)."""
+"""Seven mesh-free Menagerie arms for offline tests (absent in a user's clone; MENAGERIE_ROOT wins)."""
 ARMS = (
     "franka_emika_panda",
     "kuka_iiwa_14",
@@ -30,7 +30,9 @@ def arms_skip_reason() -> str | None:
     except ImportError as exc:
         return f"the 'arms' extra is not installed ({exc.name}): pip install -e '.[arms]'"
     if not os.environ.get("MENAGERIE_ROOT") and not MENAGERIE.is_dir():
-        return f"no MENAGERIE_ROOT and no offline copy at {MENAGERIE}"
+        from models.arms import MENAGERIE_HINT
+
+        return f"no MENAGERIE_ROOT and no offline copy at {MENAGERIE}: {MENAGERIE_HINT}"
     return None
 
 

@@ -3,21 +3,22 @@
 from __future__ import annotations
 
 import importlib.util
+import os
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
-from models.arms import DEFAULT_ENTRIES, PAYLOAD_BODY, PAYLOAD_INERTIA, load_arm
+from models.arms import DEFAULT_ENTRIES, MENAGERIE_HINT, PAYLOAD_BODY, PAYLOAD_INERTIA, load_arm
 from models.errors import ConfigError
 
-MENAGERIE = Path(__file__).resolve().parents[2] / "shared" / "menagerie"
-"""The seven mesh-free Menagerie arms in the shared folder beside the checkout (absent in a user's clone)."""
+MENAGERIE = Path(os.environ.get("MENAGERIE_ROOT") or Path(__file__).resolve().parents[2] / "shared/menagerie")
+"""The seven mesh-free Menagerie arms: MENAGERIE_ROOT, else the shared folder beside the checkout."""
 
 needs_menagerie = pytest.mark.skipif(
     importlib.util.find_spec("mujoco_menagerie") is None or not MENAGERIE.is_dir(),
-    reason=f"needs the mujoco_menagerie package and the shared Menagerie copy at {MENAGERIE}",
+    reason=f"needs the mujoco_menagerie package and a Menagerie copy at {MENAGERIE}: {MENAGERIE_HINT}",
 )
 needs_pinocchio = pytest.mark.skipif(
     importlib.util.find_spec("pinocchio") is None,
@@ -302,3 +303,16 @@ def test_bad_payload_is_refused(tmp_path):
     for bad in ((0.0, (0, 0, 0)), (1.0, (0, 0)), (1.0, (0, 0, np.nan)), "heavy"):
         with pytest.raises(ConfigError, match=r"^payload: "):
             arm.plant_model(payload=bad)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("mujoco_menagerie") is None, reason="needs mujoco_menagerie")
+def test_an_arm_that_cannot_be_fetched_says_how_to_work_offline(tmp_path, monkeypatch):
+    """A Menagerie arm missing from MENAGERIE_ROOT is a one-line ConfigError saying how to set it."""
+    from models.arms import clear_cache
+
+    monkeypatch.setenv("MENAGERIE_ROOT", str(tmp_path))
+    clear_cache()
+    with pytest.raises(ConfigError, match="export MENAGERIE_ROOT=") as err:
+        load_arm("menagerie:franka_emika_panda")
+    assert "\n" not in str(err.value)
+    assert MENAGERIE_HINT in str(err.value)

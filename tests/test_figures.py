@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
 import pytest
 
 from bench import figures
+from models.arms import MENAGERIE_HINT
 from models.errors import EddmError
 
-MENAGERIE = Path(__file__).resolve().parents[2] / "shared" / "menagerie"
+MENAGERIE = Path(os.environ.get("MENAGERIE_ROOT") or Path(__file__).resolve().parents[2] / "shared/menagerie")
 
 
 def test_figure_specs_follow_the_captions():
@@ -76,7 +78,7 @@ def test_a_seven_joint_run_is_drawn_with_a_torque_panel_per_joint(tmp_path, monk
     """plot_figure draws a 7-DOF Panda run: 7 positions on top and 7 torque panels with the arm's limits."""
     pytest.importorskip("matplotlib")
     if not (MENAGERIE / "franka_emika_panda").is_dir():
-        pytest.skip(f"no MuJoCo Menagerie copy at {MENAGERIE}")
+        pytest.skip(f"no MuJoCo Menagerie copy at {MENAGERIE}: {MENAGERIE_HINT}")
     pytest.importorskip("pinocchio", reason="an MJCF arm's controller model needs pin (Pinocchio)")
     monkeypatch.setenv("MENAGERIE_ROOT", str(MENAGERIE))
     import matplotlib.pyplot as plt

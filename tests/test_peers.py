@@ -11,6 +11,7 @@ the formulation (model, delay, reference, weights, limits) would show as O(0.1-1
 
 from __future__ import annotations
 
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -41,6 +42,7 @@ from controllers.peers.casadi_mpc import (  # noqa: E402
 )
 from controllers.peers.lockstep import lockstep, record, windows  # noqa: E402
 from controllers.peers.problem import PeerConfig, Solved  # noqa: E402
+from models.arms import MENAGERIE_HINT  # noqa: E402
 from models.eddm.analytic import EddmAnalytic, EddmModel  # noqa: E402
 from models.eddm.params import NOMINAL  # noqa: E402
 from models.errors import ConfigError, EddmError  # noqa: E402
@@ -49,9 +51,12 @@ TC = 0.005  # [s]
 TP = 1e-4  # [s] plant substep
 N = 18
 PANDA = (
-    Path(__file__).resolve().parents[2] / "shared" / "menagerie" / "franka_emika_panda" / "panda_nohand.xml"
+    Path(os.environ.get("MENAGERIE_ROOT") or Path(__file__).resolve().parents[2] / "shared" / "menagerie")
+    / "franka_emika_panda"
+    / "panda_nohand.xml"
 )
-"""The Menagerie Panda beside the checkout (absent in a user's clone: those tests skip)."""
+"""The Menagerie Panda: under MENAGERIE_ROOT, else beside the checkout (absent in a user's clone: those
+tests skip)."""
 
 try:
     import_do_mpc()  # do-mpc warns about its optional features on import; this silences them
@@ -126,7 +131,7 @@ def test_panda_model_equals_pinocchio():
     """On the Menagerie Panda, M (with armature), C qd + g and the Euler step equal Pinocchio to 1e-10."""
     pin = pinocchio_or_skip()
     if not PANDA.is_file():
-        pytest.skip(f"{PANDA} is not available")
+        pytest.skip(f"{PANDA} is not available: {MENAGERIE_HINT}")
     model = pin.buildModelFromMJCF(str(PANDA))
     data = model.createData()
     robot = PinStandIn(model)
@@ -530,7 +535,7 @@ def test_panda_lockstep():
     """On the Menagerie Panda (7 joints, Pinocchio model) casadi-sqp gives MPC-NO's torques."""
     pytest.importorskip("pinocchio", reason="Pinocchio ('pin') is not installed")
     if not PANDA.is_file():
-        pytest.skip(f"{PANDA} is not available")
+        pytest.skip(f"{PANDA} is not available: {MENAGERIE_HINT}")
     try:
         from controllers.registry import make_controller
         from models.pinocchio_model import PinocchioModel

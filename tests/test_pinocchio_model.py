@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
+from models.arms import MENAGERIE_HINT
 from models.eddm.analytic import EddmAnalytic
 from models.eddm.params import NOMINAL
 from models.errors import ConfigError
@@ -19,8 +21,8 @@ from models.pinocchio_model import PinocchioModel  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 EDDM_XML = REPO / "models" / "eddm.xml"
-MENAGERIE = Path(__file__).resolve().parents[2] / "shared" / "menagerie"
-"""The seven mesh-free Menagerie arms in the shared folder beside the checkout."""
+MENAGERIE = Path(os.environ.get("MENAGERIE_ROOT") or Path(__file__).resolve().parents[2] / "shared/menagerie")
+"""The seven mesh-free Menagerie arms: MENAGERIE_ROOT, else the shared folder beside the checkout."""
 ARMS = {
     "franka_emika_panda": "panda_nohand",
     "kuka_iiwa_14": "iiwa14",
@@ -45,7 +47,7 @@ def _eddm() -> PinocchioModel:
 def _arm_file(robot: str) -> Path:
     path = MENAGERIE / robot / f"{ARMS[robot]}.xml"
     if not path.is_file():
-        pytest.skip(f"the shared Menagerie copy is not at {MENAGERIE}")
+        pytest.skip(f"no Menagerie copy at {MENAGERIE}: {MENAGERIE_HINT}")
     return path
 
 
