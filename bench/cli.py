@@ -575,6 +575,8 @@ def _cmd_view(a: argparse.Namespace) -> int:
     except viewer.ViewerError as exc:
         sys.stderr.write(f"error: {exc}\n")
         return viewer.EXIT_NO_VIEWER
+    except KeyboardInterrupt:  # Ctrl-C closes the viewer too; there is nothing to resume
+        return 130
 
 
 def _cmd_figures(a: argparse.Namespace) -> int:

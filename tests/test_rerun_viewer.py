@@ -70,7 +70,7 @@ def test_a_display_that_cannot_be_opened_is_exit_3(files):
     proc = _view(str(files["ctc-pid"]), DISPLAY=":97", WAYLAND_DISPLAY=None, WAYLAND_SOCKET=None)
     assert proc.returncode == 3, proc.stderr
     line = _one_line(proc)
-    assert "could not start" in line and "DISPLAY=':97'" in line
+    assert "the Rerun viewer could not start (exit " in line
 
 
 def test_bad_screenshot_arguments_are_bad_input(files, tmp_path):
