@@ -271,9 +271,9 @@ def _cmd_run(a: argparse.Namespace) -> int:
     result = run(spec)
     m = result.metrics
     if a.rrd or a.spawn:
-        from bench import rerun_log
+        from bench.rerun import log_run
 
-        rerun_log.log_run(result, rrd=a.rrd, spawn=a.spawn)
+        log_run(result, rrd=a.rrd, spawn=a.spawn)
     if a.json:
         doc = {
             "status": result.status,
@@ -350,9 +350,9 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
     on_result = None
     rec = None
     if a.rrd:
-        from bench import rerun_log
+        from bench.rerun import SweepRecorder
 
-        rec = rerun_log.SweepRecorder(a.rrd)
+        rec = SweepRecorder(a.rrd)
         on_result = rec.add
     engine = None
     if a.engine == "dask":
@@ -487,6 +487,7 @@ def _cmd_perf(a: argparse.Namespace) -> int:
         raise EddmError(f"grid-baseline: {a.grid_baseline} is not a checkout of this project (no bench/)")
     if a.peers:
         return _cmd_perf_peers(a)
+    timed_runs = 1 if a.timed_runs is None else a.timed_runs
     if a.what in ("plants", "all"):
         from bench import perf_plants
 
@@ -495,7 +496,7 @@ def _cmd_perf(a: argparse.Namespace) -> int:
         from bench import perf_controllers
 
         compile_s = perf_controllers.compile_seconds()
-        rows = perf_controllers.run_all(samples=a.samples, repeats=a.timed_runs, arms=not a.no_arms)
+        rows = perf_controllers.run_all(samples=a.samples, repeats=timed_runs, arms=not a.no_arms)
         if a.json:
             print(json.dumps(rows, indent=1, default=float))
         else:
@@ -506,7 +507,7 @@ def _cmd_perf(a: argparse.Namespace) -> int:
     if a.grid:
         from bench import perf_controllers
 
-        g = perf_controllers.grid_wall_time(jobs=2, repeats=a.timed_runs, baseline=a.grid_baseline)
+        g = perf_controllers.grid_wall_time(jobs=2, repeats=timed_runs, baseline=a.grid_baseline)
         print(json.dumps(g, indent=1) if a.json else (
             f"paper grid ({g['runs']} runs, {g['jobs']} jobs): kernel python {g['python_s']:.1f} s, "
             f"compiled {g['compiled_s']:.1f} s, ratio {g['ratio']:.2f}"
@@ -539,17 +540,19 @@ def _cmd_perf_peers(a: argparse.Namespace) -> int:
     if bad or not refs:
         raise EddmError(f"refs: must be references from {', '.join(REFERENCES)} separated by commas, got {a.refs!r}")
     compile_s = pc.compile_seconds()
-    rows = pc.peers_table(base, repeats=a.timed_runs if a.timed_runs > 1 else 3, only=a.only, refs=refs,
+    rounds = 3 if a.timed_runs is None else a.timed_runs  # --timed-runs honoured, 3 when not given
+    rows = pc.peers_table(base, repeats=rounds, only=a.only, refs=refs,
                           options=opts, progress=not a.json)  # fmt: skip
     goals = pc.targets(rows, refs[0])
     arm_rows: list[dict] = []
     why = None if a.no_arms else pc.arms_available()
     if not a.no_arms and why is None:
-        arm_rows = pc.run_arm_cases(repeats=a.timed_runs if a.timed_runs > 1 else 3)
+        arm_rows = pc.run_arm_cases(repeats=rounds)
         goals += pc.arm_targets(arm_rows)
     grid = None
     if a.grid:
-        grid = pc.grid_wall_time(jobs=2, repeats=a.timed_runs, baseline=a.grid_baseline)
+        grid_runs = 1 if a.timed_runs is None else a.timed_runs
+        grid = pc.grid_wall_time(jobs=2, repeats=grid_runs, baseline=a.grid_baseline)
         goals.append(pc.grid_target(grid))
         if a.grid_baseline:
             goals.append(pc.grid_baseline_target(grid))
@@ -569,12 +572,27 @@ def _cmd_perf_peers(a: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_view(a: argparse.Namespace) -> int:
-    from bench import rerun_log
+VIEW_EXIT_CODES = """\
+exit codes:
+  0  the viewer was closed (or --screenshot written)
+  2  bad input: no such file, a folder, not a Rerun recording, a bad --screenshot or --size
+  3  the viewer cannot start (no display: use --screenshot, xvfb-run, or open the file elsewhere)
+"""
 
-    if Path(a.file).is_dir():
-        raise EddmError(f"view: {a.file} is a folder, not a Rerun file; pass the .rrd written by run --rrd")
-    return int(rerun_log.view(a.file) or 0)
+
+def _cmd_view(a: argparse.Namespace) -> int:
+    from bench.rerun import viewer
+
+    try:
+        if a.screenshot:
+            print(viewer.screenshot(a.file, a.screenshot, size=viewer.parse_size(a.size)))
+            return 0
+        return viewer.view(a.file)
+    except viewer.ViewerError as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return viewer.EXIT_NO_VIEWER
+    except KeyboardInterrupt:  # Ctrl-C closes the viewer too; there is nothing to resume
+        return 130
 
 
 def _cmd_figures(a: argparse.Namespace) -> int:
@@ -719,7 +737,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--what", default="all", choices=("plants", "controllers", "all"))
     f.add_argument("--repeats", type=int, default=5, help="plant benchmark repeats")
     f.add_argument("--samples", type=int, default=2000, help="controller steps per algorithm (>= 100)")
-    f.add_argument("--timed-runs", type=int, default=1, help="timed runs per controller; the fastest is kept")
+    f.add_argument(
+        "--timed-runs", type=int, default=None,
+        help="timed runs per controller, the fastest kept (default 1); --peers: rounds (default 3)",
+    )
     f.add_argument(
         "--no-arms", action="store_true",
         help="skip the 7-DOF Panda at Tc = 1 ms (with --peers: its MPC cases and their 1 kHz targets)",
@@ -750,8 +771,16 @@ def build_parser() -> argparse.ArgumentParser:
         "worktree of the commit to compare with), each sweep in a fresh interpreter, alternating",
     )
     f.set_defaults(func=_cmd_perf)
-    v = sub.add_parser("view", help="open a .rrd recording in the Rerun viewer")
+    v = sub.add_parser(
+        "view", help="open a .rrd recording in the Rerun viewer", epilog=VIEW_EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     v.add_argument("file", help=".rrd written by run --rrd or sweep --rrd")
+    v.add_argument(
+        "--screenshot", default=None, metavar="PNG",
+        help="write a picture of the viewer to PNG and exit (under xvfb-run when there is no display)",
+    )
+    v.add_argument("--size", default="1600x1000", help="--screenshot: window size in logical pixels")
     v.set_defaults(func=_cmd_view)
 
     fg = sub.add_parser("figures", help="draw the paper's Figures 5-12 as PNGs (needs the figures extra)")
