@@ -181,42 +181,20 @@ def _run_dask(
     record: Callable[[dict[str, Any], RunResult | None], None],
     stop: Any,
 ) -> None:
-    """Run every task on a started :class:`bench.study.dask_engine.DaskEngine`, a bounded number in flight.
+    """Run every task on a started :class:`bench.study.dask_engine.DaskEngine`; rows are recorded here.
 
-    A task whose worker died through the cluster's retries (KilledWorker) is a failed row with the
-    reason; rows are recorded in this process as they finish.
+    A task whose worker died through the cluster's retries (KilledWorker) is a failed row with the reason.
     """
-    import distributed
 
-    client = engine.client
-    it = iter(tasks)
-    pending: dict[str, tuple[RunSpec, tuple[str, str]]] = {}
-    queue = distributed.as_completed()
-    limit = max(4, 4 * sum(client.nthreads().values()))
-
-    def submit() -> bool:
-        task = next(it, None)
-        if task is None:
-            return False
-        fut = client.submit(_dask_work, task[0], task[1], key=f"sweep-{task[1][0]}-{time.time_ns():x}", pure=False)
-        pending[fut.key] = task
-        queue.add(fut)
-        return True
-
-    while len(pending) < limit and submit():
-        pass
-    for fut in queue:
-        spec, ident = pending.pop(fut.key)
-        if fut.status == "finished":
-            row = fut.result()
+    def done(task: tuple[RunSpec, tuple[str, str]], status: str, value: Any) -> None:
+        spec, ident = task
+        if status == "finished":
+            record(value, None)
         else:
-            exc = fut.exception() if fut.status == "error" else "cancelled"
-            row = _failed_row(spec, f"its Dask task failed: {type(exc).__name__}: {exc}", ident)
-        fut.release()
-        record(row, None)
+            record(_failed_row(spec, f"its Dask task failed: {type(value).__name__}: {value}", ident), None)
         stop.check()
-        while len(pending) < limit and submit():
-            pass
+
+    engine.map_unordered(_dask_work, tasks, lambda t: f"sweep-{t[1][0]}", done, per_thread=4)
 
 
 def _work(

@@ -91,8 +91,8 @@ def main(a: argparse.Namespace) -> int:
         ):
             print(path)
         return 0
-    from bench.study.engines import check_imports
     from bench.study.spec import load_study
+    from bench.study.tasks import check_imports
 
     check_imports(tuple(a.imports))
     study = load_study(a.study)

@@ -3,26 +3,25 @@
 Imported only for ``--engine dask`` (the optional extra ``cluster``). Tasks are submitted with
 ``pure=False`` and a bounded number in flight (twice the workers' threads, at least 4). A worker
 that dies is Dask's business: the scheduler gives its tasks to other workers, and after
-``distributed.scheduler.allowed-failures`` deaths (set to :data:`bench.study.engines.MAX_RETRIES`
+``distributed.scheduler.allowed-failures`` deaths (set to :data:`bench.study.tasks.MAX_RETRIES`
 for the clusters this engine starts; an existing scheduler keeps its own setting) the task
 fails with ``KilledWorker`` and its runs become failed rows. A :class:`StudyWorkerSetup`
-plugin runs :func:`bench.study.engines.setup_worker` on every worker, also on those that join
+plugin runs :func:`bench.study.tasks.setup_worker` on every worker, also on those that join
 later; LocalCluster and SLURM workers get the pinned thread counts in their environment before
-they start.
+they start. :meth:`DaskEngine.map_unordered` is the submission loop of both the study and
+``sweep --engine dask``.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-from bench.study.engines import (
+from bench.study.tasks import (
     MAX_RETRIES,
     PINNED_THREADS,
     WORKER_START_TIMEOUT,
-    OnLost,
-    OnRows,
     Task,
     check_versions,
     expected_versions,
@@ -83,6 +82,10 @@ def slurm_cluster(options: dict[str, Any]):  # noqa: ANN201 - a dask_jobqueue.SL
         raise ConfigError(
             f"cluster: {exc} (the [cluster] table holds dask_jobqueue.SLURMCluster options)"
         ) from None
+
+
+OnRows = Callable[[Task, list[dict[str, Any]]], None]
+OnLost = Callable[[Task, str], None]
 
 
 class DaskEngine:
@@ -153,47 +156,66 @@ class DaskEngine:
             "workers": dict(self.worker_versions),
         }
 
-    def _in_flight(self) -> int:
-        threads = sum(self.client.nthreads().values()) if self.client is not None else 1
-        return max(MIN_IN_FLIGHT, 2 * threads)
+    def map_unordered(
+        self,
+        fn: Callable[..., Any],
+        args: Iterable[tuple],
+        key: Callable[[tuple], str],
+        done: Callable[[tuple, str, Any], None],
+        per_thread: int = 2,
+    ) -> None:
+        """Run ``fn(*a)`` for every ``a`` of ``args`` (pulled lazily), calling ``done(a, status, value)`` as
+        each finishes: status 'finished' (value: the result), 'error' (the exception) or 'cancelled'.
+
+        ``per_thread`` tasks per worker thread are in flight (at least MIN_IN_FLIGHT); ``key(a)``
+        names a task (a unique suffix is added: ``pure=False`` runs it again on every call).
+        """
+        client = self.client
+        source = iter(args)
+        queue = distributed.as_completed()
+        pending: dict[str, tuple] = {}
+        token = f"{time.time_ns():x}"
+
+        def in_flight() -> int:
+            return max(MIN_IN_FLIGHT, per_thread * sum(client.nthreads().values()))
+
+        def submit() -> bool:
+            a = next(source, None)
+            if a is None:
+                return False
+            fut = client.submit(fn, *a, key=f"{key(a)}-{token}", pure=False)
+            pending[fut.key] = a
+            queue.add(fut)
+            return True
+
+        while len(pending) < in_flight() and submit():
+            pass
+        for fut in queue:
+            a = pending.pop(fut.key)
+            status = fut.status
+            value = fut.result() if status == "finished" else fut.exception() if status == "error" else None
+            fut.release()
+            done(a, status if status in ("finished", "error") else "cancelled", value)
+            while len(pending) < in_flight() and submit():
+                pass
 
     def run(
         self, tasks: Iterator[Task], on_rows: OnRows, on_lost: OnLost, note: Callable[[str], None]
     ) -> None:
         """Run every task, calling ``on_rows`` as each finishes (``on_lost`` for a KilledWorker)."""
-        client = self.client
-        queue = distributed.as_completed()
-        pending: dict[str, Task] = {}
-        token = f"{int(time.time() * 1e3):x}"
 
-        def submit() -> bool:
-            task = next(tasks, None)
-            if task is None:
-                return False
-            fut = client.submit(run_batch, task, key=f"study-task-{token}-{task.number}", pure=False)
-            pending[fut.key] = task
-            queue.add(fut)
-            return True
-
-        for _ in range(self._in_flight()):
-            if not submit():
-                break
-        for fut in queue:
-            task = pending.pop(fut.key)
-            if fut.status == "error":
-                exc = fut.exception()
-                if isinstance(exc, distributed.KilledWorker):
-                    on_lost(task, f"its task killed {MAX_RETRIES + 1} Dask workers ({exc})")
-                else:
-                    fut.release()
-                    raise ConfigError(f"engine: a Dask worker stopped the study: {type(exc).__name__}: {exc}")
-            elif fut.status == "cancelled":
-                on_lost(task, "its Dask task was cancelled")
+        def done(a: tuple[Task], status: str, value: Any) -> None:
+            task = a[0]
+            if status == "finished":
+                on_rows(task, value)
+            elif status == "cancelled":
+                on_lost(task, "worker lost: its Dask task was cancelled")
+            elif isinstance(value, distributed.KilledWorker):
+                on_lost(task, f"worker lost: its task killed {MAX_RETRIES + 1} Dask workers ({value})")
             else:
-                on_rows(task, fut.result())
-            fut.release()
-            while len(pending) < self._in_flight() and submit():
-                pass
+                raise ConfigError(f"engine: a Dask worker stopped the study: {type(value).__name__}: {value}")
+
+        self.map_unordered(run_batch, ((t,) for t in tasks), lambda a: f"study-task-{a[0].number}", done)
 
     def close(self) -> None:
         """Close the client and any cluster this engine started."""

@@ -18,11 +18,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from bench.study.engines import Task, expected_versions
 from bench.study.loop import failed_item_row
 from bench.study.perturbations import NOMINAL_CLASS
 from bench.study.spec import Item, Study
 from bench.study.store import StudyStore, locked, read_provenance, read_table, write_provenance
+from bench.study.tasks import Task, expected_versions
 from models.errors import ConfigError
 
 TASK_SECONDS = 5.0  # [s]
@@ -246,7 +246,7 @@ def run_study(
 
             def on_lost(task: Task, reason: str) -> None:
                 bar.note(f"{len(task.items)} runs recorded as failed: {reason}")
-                record([failed_item_row(study, item, f"worker lost: {reason}") for item in task.items])
+                record([failed_item_row(study, item, reason) for item in task.items])
 
             engine.run(iter(batcher), on_rows, on_lost, bar.note)
             complete = batcher.exhausted

@@ -1,7 +1,7 @@
 """Where a study's runs execute: batches of runs as tasks, on a local process pool or on Dask.
 
-A :class:`Task` is a batch of study items (about ``task_seconds`` of work, sized from the
-measured time per run of each controller). An engine pulls tasks lazily from an iterator and
+A :class:`bench.study.tasks.Task` is a batch of study items (about ``task_seconds`` of work, sized
+from the measured time per run of each controller). An engine pulls tasks lazily from an iterator and
 keeps a bounded number in flight, so a study of 10^6 runs never holds them in memory.
 
 - :class:`PoolEngine` (``--engine pool``, the default): ``jobs`` spawned worker processes, one
@@ -12,168 +12,55 @@ keeps a bounded number in flight, so a study of 10^6 runs never holds them in me
 
 Both follow the same rules. A worker that dies while running a task has the task retried (by
 a new process here, by Dask's scheduler there), and after ``MAX_RETRIES`` retries its runs are
-recorded as failed rows with the reason. A worker setup step imports the modules of
-``--import`` (users' controllers that register themselves). Every worker reports its package
-versions and the hash of the project's source; a worker whose mujoco, numpy, project version
-or source differs from the driver's is an error (:class:`VersionMismatch`), because bit-identical
-rows depend on them. Each task carries the driver's versions and checks them again, which also
-catches a worker that joins late.
+recorded as failed rows with the reason. Workers start with
+:func:`bench.study.tasks.setup_worker` (``--import`` modules) and every worker's versions are
+checked (:class:`bench.study.tasks.VersionMismatch`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
-import hashlib
-import importlib
 import os
-import platform
 import signal
-import socket
 import sys
 import threading
 import time
 import traceback
-import warnings
 from collections import deque
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
-from functools import cache
-from importlib import metadata
-from pathlib import Path
 from typing import Any
 
-from bench.study.spec import Item, Study
+from bench.study.tasks import (
+    MAX_RETRIES,
+    PINNED_THREADS,
+    WORKER_START_TIMEOUT,
+    Task,
+    VersionMismatch,
+    check_imports,
+    check_versions,
+    expected_versions,
+    local_versions,
+    run_batch,
+    setup_worker,
+)
 from models.errors import ConfigError
 
-MAX_RETRIES = 2
-"""A task whose worker dies is retried this many times; then its runs are failed rows."""
-CHECKED_VERSIONS = ("eddm-bench", "mujoco", "numpy", "eddm-bench source")
-"""Versions equal on the driver and every worker (the source hash only with ``check_source``)."""
-PINNED_THREADS = {
-    "OMP_NUM_THREADS": "1",
-    "OPENBLAS_NUM_THREADS": "1",
-    "MKL_NUM_THREADS": "1",
-    "VECLIB_MAXIMUM_THREADS": "1",
-    "NUMEXPR_NUM_THREADS": "1",
-}
-"""Every worker's environment: one BLAS/OpenMP thread (a run is single-threaded; workers run in parallel)."""
-WORKER_START_TIMEOUT = 300.0  # [s]
+__all__ = [
+    "MAX_RETRIES",
+    "PoolEngine",
+    "Task",
+    "VersionMismatch",
+    "check_imports",
+    "check_versions",
+    "expected_versions",
+    "make_engine",
+]
+
 WATCHDOG_PERIOD = 0.5  # [s]
 
-OnRows = Callable[["Task", list[dict[str, Any]]], None]
-OnLost = Callable[["Task", str], None]
-
-
-class VersionMismatch(ConfigError):  # noqa: N818 - a ConfigError, as the project's others
-    """A worker runs other versions of mujoco, numpy or this project than the driver."""
-
-
-@dataclass(frozen=True)
-class Task:
-    """A batch of items of one study, run one after the other by one worker."""
-
-    study: Study
-    items: tuple[Item, ...]
-    expected: tuple[tuple[str, str], ...]
-    """The driver's versions (CHECKED_VERSIONS) that the worker must match."""
-    number: int
-    """Sequence number of the task in this study run."""
-
-
-# -- versions -------------------------------------------------------------------------------------
-
-
-@cache
-def source_hash() -> str:
-    """A hash of the project's code and models (``models``, ``controllers``, ``bench``: .py and .xml)."""
-    root = Path(__file__).resolve().parents[2]
-    h = hashlib.sha256()
-    for pkg in ("models", "controllers", "bench"):
-        for path in sorted((root / pkg).rglob("*")):
-            if path.suffix in (".py", ".xml") and "__pycache__" not in path.parts:
-                h.update(str(path.relative_to(root)).encode())
-                h.update(path.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def local_versions() -> dict[str, str]:
-    """This process's versions (CHECKED_VERSIONS first), host and pid."""
-    import mujoco
-    import numpy
-
-    try:
-        project = metadata.version("eddm-bench")
-    except metadata.PackageNotFoundError:
-        project = "not installed"
-    return {
-        "eddm-bench": project,
-        "eddm-bench source": source_hash(),
-        "mujoco": mujoco.__version__,
-        "numpy": numpy.__version__,
-        "python": platform.python_version(),
-        "host": socket.gethostname(),
-        "pid": str(os.getpid()),
-    }
-
-
-def expected_versions(check_source: bool = True) -> tuple[tuple[str, str], ...]:
-    """The driver's CHECKED_VERSIONS, carried by every task (the source hash only if ``check_source``)."""
-    v = local_versions()
-    return tuple((k, v[k]) for k in CHECKED_VERSIONS if check_source or k != "eddm-bench source")
-
-
-def check_versions(workers: dict[str, dict[str, str]], expected: tuple[tuple[str, str], ...]) -> None:
-    """VersionMismatch naming the first worker and package that differ from ``expected``."""
-    for name, versions in workers.items():
-        for key, want in expected:
-            got = versions.get(key, "unknown")
-            if got != want:
-                raise VersionMismatch(
-                    f"engine: worker {name} has {key} {got}, the driver {want}; install the same versions "
-                    "everywhere (bit-identical rows depend on them)"
-                )
-
-
-def run_batch(task: Task) -> list[dict[str, Any]]:
-    """Run every item of a task in this process (the function every engine's workers call)."""
-    from bench.study.loop import run_item
-
-    check_versions({f"{socket.gethostname()}:{os.getpid()}": local_versions()}, task.expected)
-    return [run_item(task.study, item) for item in task.items]
-
-
-def setup_worker(imports: tuple[str, ...]) -> None:
-    """What every worker does first: pin threads, import users' modules, load the controllers."""
-    os.environ.update(PINNED_THREADS)
-    os.environ.setdefault("MUJOCO_GL", "disable")
-    # A diverging run's NumPy warnings would flood the driver's terminal; its row records why it failed.
-    warnings.simplefilter("ignore", RuntimeWarning)
-    with contextlib.suppress(ImportError):
-        import threadpoolctl
-
-        threadpoolctl.threadpool_limits(1)
-    for name in imports:
-        try:
-            importlib.import_module(name)
-        except Exception as exc:
-            raise ConfigError(
-                f"import: module {name!r} failed to import in a worker: {type(exc).__name__}: {exc}"
-            ) from None
-    from controllers.registry import algorithms
-
-    algorithms()
-
-
-def check_imports(imports: tuple[str, ...]) -> None:
-    """Import the ``--import`` modules in the driver too (their controllers are named in the study)."""
-    for name in imports:
-        try:
-            importlib.import_module(name)
-        except Exception as exc:
-            raise ConfigError(
-                f"import: module {name!r} failed to import: {type(exc).__name__}: {exc}"
-            ) from None
+OnRows = Callable[[Task, list[dict[str, Any]]], None]
+OnLost = Callable[[Task, str], None]
 
 
 # -- the local pool -------------------------------------------------------------------------------
@@ -364,7 +251,8 @@ class PoolEngine:
                     attempts[task.number] = attempts.get(task.number, 0) + 1
                     reason = f"worker process died ({got[1]})"
                     if attempts[task.number] > self.max_retries:
-                        on_lost(task, f"{reason} on each of {attempts[task.number]} attempts of its task")
+                        n = attempts[task.number]
+                        on_lost(task, f"worker lost: {reason} on each of {n} attempts of its task")
                     else:
                         note(f"{reason} running task {task.number} ({len(task.items)} runs); retrying it")
                         retry.append(task)
