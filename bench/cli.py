@@ -369,7 +369,7 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
     try:
         rows = sweep(
             specs, out, grid=name, jobs=a.jobs, resume=a.resume, progress=not a.quiet, on_result=on_result,
-            engine=engine,
+            engine=engine, run_timeout=a.run_timeout,
         )
     except KeyboardInterrupt as exc:  # SIGINT or SIGTERM: the workers are stopped, finished rows kept
         import signal
@@ -661,6 +661,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument(
         "--import", dest="import_", action="append", default=[], metavar="MODULE",
         help="dask: import this module on every worker (users' controllers), repeatable",
+    )
+    s.add_argument(
+        "--run-timeout", type=float, default=None, metavar="S",
+        help="time limit of every run [s]; a run over it is a failed row ('timed out') and its worker is "
+        "replaced (default: 300 s + 2 ms per unit of the run's expected cost, bench.workers.default_timeout)",
     )
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_sweep)

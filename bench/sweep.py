@@ -1,17 +1,22 @@
 """Sweeps: many runs in worker processes, each row written as it finishes, resumable.
 
-Robustness contract (tests/test_sweep_hardening.py):
+Robustness contract (tests/test_sweep_hardening.py, tests/test_workers.py):
 
+- Every run executes in a worker process (:class:`bench.workers.Supervisor`), also with
+  ``jobs=1`` and for a single run: a controller that crashes, hangs or is stopped costs its own
+  run only.
 - Rows are written (and fsync'd) by this process only, one as each run finishes; a sweep stopped
   in any way resumes (``resume=True``) to exactly the rows of an uninterrupted one.
 - SIGINT (Ctrl-C) and SIGTERM stop the workers at once (they are killed: they hold no state that
   is not already in runs.csv), keep every row a worker had finished and raise
   :class:`SweepInterrupted`. Workers ignore SIGINT themselves, so a Ctrl-C sent to the whole
   process group does not tear a run mid-way in a worker.
-- Workers exit when this process dies, even by SIGKILL: PR_SET_PDEATHSIG on Linux and, everywhere,
-  a watchdog thread that polls ``os.getppid()``.
-- A worker that dies (OOM kill, segfault) is replaced and its run given to a new worker; a run
-  that kills its worker twice is recorded as failed ("worker crashed twice: ...").
+- Workers exit when this process dies, even by SIGKILL (:func:`bench.workers.die_with_parent`).
+- A worker that dies (OOM kill, segfault, abort) is replaced and its run given to a new worker; a
+  run that kills its worker twice is recorded as failed ("worker crashed twice: ...").
+- A run over its time limit (``run_timeout``; default :func:`bench.workers.default_timeout`) or
+  whose worker shows no sign of life (stopped) is recorded as failed ("timed out ..."), its
+  worker killed and replaced; the sweep goes on.
 - One sweep at a time per output folder: an exclusive ``flock`` on ``out/.sweep.lock``.
 
 Workers are forked from this process where that is safe (Linux, and no other thread runs here):
@@ -19,34 +24,26 @@ they start in milliseconds with everything already imported (MuJoCo, numba, the 
 a spawned worker spends about a second importing them, most of a short sweep's wall time), and
 they see every controller registered here. Elsewhere they are spawned, fresh interpreters that
 know the controllers of the ``eddm_bench.controllers`` entry-point group only. Rows are the same
-either way (:func:`start_method`).
+either way (:func:`bench.workers.start_method`).
 """
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
+import functools
 import hashlib
 import json
-import multiprocessing
 import numbers
 import os
-import pickle
 import signal
 import sys
 import threading
 import time
-from collections import deque
-from collections.abc import Callable, Iterator, Sequence
-from multiprocessing.connection import wait
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-try:
-    import fcntl
-except ImportError:  # not POSIX: no folder lock
-    fcntl = None  # type: ignore[assignment]
-
+from bench.folder_lock import hold, unwritable
 from bench.results import (
     Provenance,
     ResultsError,
@@ -57,6 +54,8 @@ from bench.results import (
     row_from_result,
 )
 from bench.runner import RunResult, RunSpec, run, validate
+from bench.workers import Event, Job, Supervisor, check_run_timeout, default_timeout
+from bench.workers import expected_cost as expected_cost
 from models.errors import ConfigError
 
 RUNS_FILE = "runs.csv"
@@ -71,12 +70,6 @@ MAX_CRASHES = 2
 """A run whose worker process dies this many times is recorded as failed."""
 ENTRY_POINT_GROUP = "eddm_bench.controllers"
 """Where worker processes find controllers that are not the paper's (see controllers.registry)."""
-WATCHDOG_PERIOD = 0.2  # [s] how often a worker checks that its parent is alive
-START_METHOD: str | None = None
-"""How worker processes start: None (default) as :func:`start_method` decides, or 'fork' or
-'spawn' to force one (tests)."""
-_PARENT_ONLY_FDS: set[int] = set()
-"""File descriptors this process holds that a forked worker must not keep (the folder lock)."""
 
 RunFn = Callable[[RunSpec], RunResult]
 
@@ -122,8 +115,8 @@ def _identity_problem(spec: RunSpec, ident: tuple[str, str]) -> str:
         if not _known_algorithm(spec.algo, exc):
             return (
                 f"unknown algorithm in the worker process: register it through the {ENTRY_POINT_GROUP} "
-                f"entry-point group (controllers registered in the driver script are not seen by worker "
-                f"processes; or sweep with jobs=1); {type(exc).__name__}: {exc}"
+                f"entry-point group (controllers registered in the driver script are seen by forked worker "
+                f"processes only, not by spawned ones); {type(exc).__name__}: {exc}"
             )
         return f"the worker process cannot resolve this run: {type(exc).__name__}: {exc}"
     if here != ident[0]:
@@ -169,10 +162,19 @@ def _failed_row(spec: RunSpec, reason: str, ident: tuple[str, str] | None = None
         return row
 
 
+def _work(
+    spec: RunSpec, keep_result: bool, run_fn: RunFn | None = None, ident: tuple[str, str] | None = None
+) -> tuple[dict[str, Any], RunResult | None]:
+    """One run in this process: (row, result or None); a failure is a failed row, never an exception."""
+    kind, payload, result = _attempt(spec, keep_result, run_fn, ident)
+    if kind == "row":
+        return payload, result
+    return _failed_row(spec, payload, ident), None
+
+
 def _dask_work(spec: RunSpec, ident: tuple[str, str]) -> dict[str, Any]:
     """One run on a Dask worker: its row (a failure is a failed row, never an exception)."""
-    kind, payload, _ = _attempt(spec, False, None, ident)
-    return payload if kind == "row" else _failed_row(spec, payload, ident)
+    return _work(spec, False, None, ident)[0]
 
 
 def _run_dask(
@@ -197,202 +199,85 @@ def _run_dask(
     engine.map_unordered(_dask_work, tasks, lambda t: f"sweep-{t[1][0]}", done, per_thread=4)
 
 
-def _work(
-    spec: RunSpec, keep_result: bool, run_fn: RunFn | None = None
-) -> tuple[dict[str, Any], RunResult | None]:
-    """One run in this process: (row, result or None); a failure is a failed row, never an exception."""
-    kind, payload, result = _attempt(spec, keep_result, run_fn, None)
+# -- worker processes ------------------------------------------------------------------------------
+
+
+def _in_worker(run_fn: RunFn | None, payload: tuple) -> tuple[tuple[str, Any, RunResult | None]]:
+    """What a sweep worker does with a job: one run, as :func:`_attempt` gives it (its one output)."""
+    spec, keep_result, ident = payload
+    return (_attempt(spec, keep_result, run_fn, ident),)
+
+
+def _without_result(output: tuple, exc: Exception) -> tuple:
+    """A worker's output whose result does not pickle: the row alone still tells the story."""
+    kind, payload, _ = output
     if kind == "row":
-        return payload, result
-    return _failed_row(spec, payload), None
+        return kind, payload, None
+    return "failed", f"the result could not be sent to the parent: {type(exc).__name__}: {exc}", None
 
 
-# -- worker processes ----------------------------------------------------------------------------
-
-
-def _die_with_parent(parent_pid: int, use_pdeathsig: bool = True) -> None:
-    """Make this worker exit when its parent dies, however it dies.
-
-    On Linux the kernel sends SIGKILL at the parent's death (PR_SET_PDEATHSIG); everywhere, a
-    daemon thread polls ``os.getppid()`` every WATCHDOG_PERIOD and exits once it changes.
-    """
-    if use_pdeathsig and sys.platform.startswith("linux"):
-        with contextlib.suppress(Exception):
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
-
-    def watch() -> None:
-        while True:
-            if os.getppid() != parent_pid:  # reparented: the parent is gone
-                os._exit(70)
-            time.sleep(WATCHDOG_PERIOD)
-
-    threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
-
-
-def start_method() -> str:
-    """'fork' on Linux when this process runs a single thread, else 'spawn' (or :data:`START_METHOD`).
-
-    Forking a process in which another thread runs can copy a lock that thread holds, and
-    deadlock the child; a spawned worker (a fresh interpreter) has no such risk but spends about
-    a second importing what a forked one inherits.
-    """
-    if START_METHOD is not None:
-        return START_METHOD
-    if sys.platform.startswith("linux") and threading.active_count() == 1:
-        return "fork"
-    return "spawn"
-
-
-def _worker_main(
-    conn: Any, run_fn: RunFn | None, parent_pid: int, inherited_fds: tuple[int, ...] = ()
+def _run_pool(
+    tasks: list[tuple[RunSpec, tuple[str, str]]],
+    jobs: int,
+    run_fn: RunFn | None,
+    keep_result: bool,
+    record: Callable[[dict[str, Any], RunResult | None], None],
+    stop: _StopSignals,
+    note: Callable[[str], None],
+    run_timeout: float | None = None,
 ) -> None:
-    """A worker: receive (index, spec, keep_result, ident), send (index, kind, payload, result).
+    """Run tasks in ``jobs`` worker processes, calling ``record(row, result)`` as each finishes.
 
-    ``inherited_fds``: a forked worker's copies of the parent's other descriptors (the folder
-    lock, the pipes of the other workers), closed first. A forked worker also inherits the
-    parent's SIGTERM handler, reset here to the default (SIGTERM ends a worker at once).
+    The longest tasks (:func:`expected_cost`) are handed out first, so that the workers finish
+    together instead of one waiting on a long last run. Each run has ``run_timeout`` seconds
+    (default :func:`bench.workers.default_timeout` of its spec).
     """
-    for fd in inherited_fds:
-        with contextlib.suppress(OSError):
-            os.close(fd)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
-    if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-    _die_with_parent(parent_pid)
-    while True:
-        try:
-            task = conn.recv()
-        except (EOFError, OSError):
-            return
-        if task is None:
-            return
-        index, spec, keep_result, ident = task
-        kind, payload, result = _attempt(spec, keep_result, run_fn, ident)
-        try:
-            conn.send((index, kind, payload, result))
-        except (EOFError, OSError):
-            return
-        except Exception as exc:  # the result does not pickle: the row alone still tells the story
-            reason = f"the result could not be sent to the parent: {type(exc).__name__}: {exc}"
-            try:
-                conn.send((index, "row", payload, None) if kind == "row" else (index, "failed", reason, None))
-            except (EOFError, OSError):
-                return
+    costs = [expected_cost(spec) for spec, _ in tasks]
+    order = sorted(range(len(tasks)), key=lambda i: -costs[i])  # stable: ties keep grid order
+    crashes = [0] * len(tasks)
 
-
-@contextlib.contextmanager
-def _sigint_blocked() -> Iterator[None]:
-    """Block SIGINT while a worker is started, so the child starts with it blocked (and ignores it)."""
-    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
-@contextlib.contextmanager
-def _worker_environment() -> Iterator[None]:
-    """The environment a worker starts with: MUJOCO_GL=disable unless the user set MUJOCO_GL.
-
-    Workers never render, and without it MuJoCo's import runs GLFW's version probe, a
-    subprocess that prints a traceback on the sweep's stderr when its worker is killed mid-import.
-    """
-    if "MUJOCO_GL" in os.environ:
-        yield
-        return
-    os.environ["MUJOCO_GL"] = "disable"
-    try:
-        yield
-    finally:
-        os.environ.pop("MUJOCO_GL", None)
-
-
-class _Worker:
-    """One worker process and the parent's end of its pipe; runs one task at a time.
-
-    ``others``: the workers already running, whose pipe ends a forked worker closes.
-    """
-
-    def __init__(self, run_fn: RunFn | None, others: Sequence[_Worker] = ()) -> None:
-        method = start_method()
-        ctx = multiprocessing.get_context(method)
-        parent_conn, child_conn = ctx.Pipe(duplex=True)
-        inherited: tuple[int, ...] = ()
-        if method == "fork":  # every one open here now, so none is the child's own end
-            inherited = (parent_conn.fileno(), *sorted(_PARENT_ONLY_FDS)) + tuple(
-                fd for w in others if not w.conn.closed for fd in (w.conn.fileno(), w.process.sentinel)
+    def handle(event: Event) -> list[Job]:
+        index = event.job.key
+        spec, ident = tasks[index]
+        if event.kind == "output":
+            kind, payload, result = event.value
+            if kind == "row":
+                record(payload, result)
+            else:
+                record(_failed_row(spec, payload, ident), None)
+            return []
+        if event.kind == "died":
+            crashes[index] += 1
+            if crashes[index] < MAX_CRASHES:
+                note(f"worker process died ({event.reason}) running {ident[1]}; retrying it in a new worker")
+                return [event.job]
+            reason = (
+                f"worker crashed twice: the worker process running this run died ({event.reason}) "
+                f"on each of {MAX_CRASHES} attempts (out of memory? a segfault in native code?)"
             )
-        self.process = ctx.Process(
-            target=_worker_main,
-            args=(child_conn, run_fn, os.getpid(), inherited),
-            daemon=True,
-            name="sweep-worker",
-        )
-        try:
-            with _sigint_blocked(), _worker_environment():
-                self.process.start()
-        except (pickle.PicklingError, AttributeError, TypeError) as exc:
-            parent_conn.close()
-            raise ConfigError(
-                f"run_fn: must be a module-level function to be sent to worker processes ({exc}); "
-                "or sweep with jobs=1"
-            ) from None
-        finally:
-            child_conn.close()
-        self.conn = parent_conn
-        self.task: int | None = None
+        elif event.kind == "timeout":
+            note(f"{ident[1]}: {event.reason}")
+            reason = event.reason
+        else:  # raised, unreadable
+            reason = event.reason.strip().splitlines()[-1] if event.reason.strip() else event.kind
+        record(_failed_row(spec, reason, ident), None)
+        return []
 
-    def give(self, index: int, message: tuple) -> bool:
-        """Send a task; False if the worker is gone (the task is not counted as started)."""
-        try:
-            self.conn.send(message)
-        except (EOFError, OSError):
-            return False
-        self.task = index
-        return True
+    work = (
+        Job(i, (tasks[i][0], keep_result, tasks[i][1]), (run_timeout or default_timeout(tasks[i][0]),))
+        for i in order
+    )
+    with Supervisor(
+        functools.partial(_in_worker, run_fn),
+        jobs,
+        shrink=_without_result,
+        name="sweep-worker",
+        what="run_fn",
+    ) as supervisor:
+        supervisor.run(work, handle, armed=stop.armed)
 
-    def receive(self) -> tuple[str, Any] | None:
-        """('message', msg), ('unreadable', reason), ('dead', exit description) or None (nothing yet)."""
-        try:
-            if not self.conn.poll():
-                return None if self.process.is_alive() else ("dead", self.exit_description())
-            data = self.conn.recv_bytes()
-        except (EOFError, OSError):
-            return "dead", self.exit_description()
-        try:
-            return "message", pickle.loads(data)
-        except Exception as exc:
-            return "unreadable", f"the worker's result could not be read: {type(exc).__name__}: {exc}"
 
-    def exit_description(self) -> str:
-        self.process.join(timeout=2.0)
-        if self.process.is_alive():  # closed its pipe yet alive: make it dead
-            self.process.kill()
-            self.process.join(timeout=2.0)
-        code = self.process.exitcode
-        if code is not None and code < 0:
-            with contextlib.suppress(ValueError):
-                return f"killed by {signal.Signals(-code).name}"
-        return f"exit code {code}"
-
-    def stop(self, now: bool) -> None:
-        """Stop the worker: at once (kill) or by asking it to finish."""
-        if not now and self.process.is_alive():
-            with contextlib.suppress(OSError, EOFError):
-                self.conn.send(None)
-            self.process.join(timeout=2.0)
-        if self.process.is_alive():
-            self.process.kill()
-        self.process.join(timeout=2.0)
-
-    def close(self) -> None:
-        with contextlib.suppress(OSError):
-            self.conn.close()
+# -- signals ---------------------------------------------------------------------------------------
 
 
 class _StopSignals:
@@ -448,186 +333,15 @@ class _StopSignals:
         self._armed = False
 
 
-def expected_cost(spec: RunSpec) -> float:
-    """A rough relative run time of ``spec``, used only to hand the longest runs out first.
-
-    Plant substeps (``t_end / Tp``) plus, per control sample, one unit and ``N * Nu`` more for a
-    predictive controller (its prediction and optimisation grow with both horizons). The order
-    of the runs never changes a row; it only balances the workers, whose last runs are then the
-    short ones. A spec that cannot be resolved counts 0 (it fails fast).
-    """
-    try:
-        sc = spec.scenario
-        options = spec.controller_options()
-        horizons = int(options.get("N") or 0) * int(options.get("Nu") or 0)
-        return sc.t_end / sc.Tp + sc.n_samples * (1 + horizons)
-    except Exception:  # a broken spec: its failed row is recorded by the worker
-        return 0.0
-
-
-def _run_pool(
-    tasks: list[tuple[RunSpec, tuple[str, str]]],
-    jobs: int,
-    run_fn: RunFn | None,
-    keep_result: bool,
-    record: Callable[[dict[str, Any], RunResult | None], None],
-    stop: _StopSignals,
-    note: Callable[[str], None],
-) -> None:
-    """Run tasks in ``jobs`` worker processes, calling ``record(row, result)`` as each finishes.
-
-    The longest tasks (:func:`expected_cost`) are handed out first, so that the workers finish
-    together instead of one waiting on a long last run.
-    """
-    costs = [expected_cost(spec) for spec, _ in tasks]
-    pending = deque(sorted(range(len(tasks)), key=lambda i: -costs[i]))  # stable: ties keep grid order
-    crashes = [0] * len(tasks)
-    workers: list[_Worker] = []
-
-    def accept(worker: _Worker, message: tuple) -> None:
-        index, kind, payload, result = message
-        worker.task = None
-        spec, ident = tasks[index]
-        if kind == "row":
-            record(payload, result)
-        else:
-            record(_failed_row(spec, payload, ident), None)
-
-    def drain() -> None:
-        """Record every result already sent (never waits)."""
-        for w in workers:
-            while w.task is not None:
-                got = w.receive()
-                if got is None or got[0] == "dead":
-                    break
-                if got[0] == "message":
-                    accept(w, got[1])
-                else:
-                    index, w.task = w.task, None
-                    record(_failed_row(tasks[index][0], got[1], tasks[index][1]), None)
-
-    clean = False
-    try:
-        for _ in range(min(jobs, len(tasks))):
-            workers.append(_Worker(run_fn, workers))
-        while True:
-            for i, w in enumerate(workers):
-                while w.task is None and pending:
-                    index = pending[0]
-                    spec, ident = tasks[index]
-                    if w.process.is_alive() and w.give(index, (index, spec, keep_result, ident)):
-                        pending.popleft()
-                        break
-                    w.stop(now=True)  # died while idle: replace it, the task was never started
-                    w.close()
-                    w = workers[i] = _Worker(run_fn, [o for o in workers if o is not w])
-            busy = [w for w in workers if w.task is not None]
-            if not busy:
-                break
-            with stop.armed():
-                wait([w.conn for w in busy] + [w.process.sentinel for w in busy])
-            for i, w in enumerate(workers):
-                if w.task is None:
-                    continue
-                got = w.receive()
-                if got is None:
-                    continue
-                if got[0] == "message":
-                    accept(w, got[1])
-                    continue
-                index, w.task = w.task, None
-                spec, ident = tasks[index]
-                if got[0] == "unreadable":
-                    record(_failed_row(spec, got[1], ident), None)
-                    continue
-                crashes[index] += 1
-                w.close()
-                if crashes[index] >= MAX_CRASHES:
-                    reason = (
-                        f"worker crashed twice: the worker process running this run died ({got[1]}) "
-                        f"on each of {MAX_CRASHES} attempts (out of memory? a segfault in native code?)"
-                    )
-                    record(_failed_row(spec, reason, ident), None)
-                else:
-                    note(f"worker process died ({got[1]}) running {ident[1]}; retrying it in a new worker")
-                    pending.appendleft(index)
-                if pending:
-                    workers[i] = _Worker(run_fn, [o for o in workers if o is not w])
-        clean = True
-    finally:
-        if not clean:
-            stop.mute()
-            with contextlib.suppress(Exception):
-                drain()  # results sent before the stop are finished runs: keep them
-        for w in workers:
-            w.stop(now=not clean)
-        if not clean:
-            with contextlib.suppress(Exception):
-                drain()  # and any sent while the workers were being killed
-        for w in workers:
-            w.close()
-
-
 # -- the output folder ---------------------------------------------------------------------------
 
 
-def _unwritable(out: Path, exc: OSError) -> ConfigError:
-    what = exc.strerror or type(exc).__name__
-    where = f" ({exc.filename})" if exc.filename and str(exc.filename) != str(out) else ""
-    return ConfigError(f"out: cannot write to {out}{where}: {what}; choose another --out")
+_unwritable = unwritable
 
 
-@contextlib.contextmanager
-def _locked(out: Path) -> Iterator[None]:
+def _locked(out: Path) -> contextlib.AbstractContextManager[None]:
     """Hold an exclusive lock on the output folder (a second sweep gets a ConfigError at once)."""
-    path = out / LOCK_FILE
-    if fcntl is None:
-        yield
-        return
-    while True:
-        try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        except OSError as exc:
-            raise _unwritable(out, exc) from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            try:
-                pid = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
-            except OSError:
-                pid = "unknown"
-            os.close(fd)
-            raise ConfigError(f"out: {out} is in use by another sweep (pid {pid})") from None
-        except OSError as exc:  # a file system without locks (some NFS mounts): go on, unlocked
-            os.close(fd)
-            with contextlib.suppress(OSError):
-                os.unlink(path)
-            sys.stderr.write(
-                f"warning: cannot lock {path} ({exc.strerror}); make sure no other sweep writes into {out}\n"
-            )
-            yield
-            return
-        try:  # the previous holder may have removed the file between our open and flock
-            same = os.path.samestat(os.fstat(fd), os.stat(path))
-        except OSError:
-            same = False
-        if same:
-            break
-        os.close(fd)
-    try:
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-    except OSError as exc:
-        os.close(fd)
-        raise _unwritable(out, exc) from None
-    _PARENT_ONLY_FDS.add(fd)
-    try:
-        yield
-    finally:
-        _PARENT_ONLY_FDS.discard(fd)
-        with contextlib.suppress(OSError):
-            os.unlink(path)  # while still holding the lock; a waiting opener re-checks the inode
-        os.close(fd)
+    return hold(out, LOCK_FILE, "sweep")
 
 
 def prepare_output(
@@ -689,6 +403,7 @@ def sweep(
     on_result: Callable[[RunResult], None] | None = None,
     run_fn: RunFn | None = None,
     engine: Any = None,
+    run_timeout: float | None = None,
 ) -> list[dict[str, Any]]:
     """Run every spec (deduplicated), streaming rows to ``out/runs.csv``; returns all rows.
 
@@ -697,10 +412,12 @@ def sweep(
     its cluster; the rows are the same.
 
     Every spec is validated before the output folder is touched. ``jobs`` worker processes run
-    in parallel (with ``jobs == 1`` or a single run to do, runs are done in this process); rows
-    do not depend on ``jobs``. ``on_result`` receives each finished run's full result in this
-    process (e.g. for Rerun logging). ``run_fn`` replaces :func:`bench.runner.run` (tests); with
-    ``jobs > 1`` it must be a module-level function (spawned workers receive it pickled).
+    in parallel (also with ``jobs == 1`` or a single run to do, runs are done in a worker); rows
+    do not depend on ``jobs``. ``run_timeout``: the time limit of every run [s] (default: each
+    run's :func:`bench.workers.default_timeout`); a run over it is a failed row ("timed out ...").
+    ``on_result`` receives each finished run's full result in this process (e.g. for Rerun
+    logging). ``run_fn`` replaces :func:`bench.runner.run` (tests); where workers are spawned it
+    must be a module-level function (they receive it pickled).
 
     Raises ConfigError for a bad folder (another grid's, in use by another sweep, unwritable, an
     unreadable runs.csv with ``resume``) and :class:`SweepInterrupted` on SIGINT/SIGTERM, after
@@ -709,6 +426,9 @@ def sweep(
     if isinstance(jobs, bool) or not isinstance(jobs, numbers.Integral) or jobs < 1:
         raise ConfigError(f"jobs: must be a whole number >= 1, got {jobs!r}")
     jobs = int(jobs)
+    run_timeout = check_run_timeout(run_timeout)
+    if engine is not None and run_timeout is not None:
+        raise ConfigError("run-timeout: applies to the local pool of worker processes, not to --engine dask")
     unique: dict[str, RunSpec] = {}
     for spec in specs:
         validate(spec)
@@ -750,17 +470,9 @@ def sweep(
                     if on_result is not None:
                         raise ConfigError("engine: Rerun recording (--rrd) needs the local pool, not Dask")
                     _run_dask([(s, (run_id, s.label())) for run_id, s in todo], engine, record, stop)
-                elif jobs == 1 or len(todo) <= 1:
-                    for _, spec in todo:
-                        with stop.armed():
-                            if run_fn is None:
-                                row, result = _work(spec, keep_result)
-                            else:
-                                row, result = _work(spec, keep_result, run_fn)
-                        record(row, result)
-                else:
+                elif todo:
                     tasks = [(s, (run_id, s.label())) for run_id, s in todo]
-                    _run_pool(tasks, jobs, run_fn, keep_result, record, stop, bar.note)
+                    _run_pool(tasks, jobs, run_fn, keep_result, record, stop, bar.note, run_timeout)
                 stop.check()  # a signal that came while the last row was recorded still stops
             finally:
                 bar.close()

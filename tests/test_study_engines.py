@@ -200,3 +200,38 @@ def test_slurm_job_script_from_the_cluster_table():
     assert "#SBATCH -p short" in script and "export OMP_NUM_THREADS=1" in script and "00:30:00" in script
     with pytest.raises(ConfigError, match="cluster: "):
         slurm_cluster({"no_such_option": 1})
+
+
+HUNG = """
+name = "hung"
+algorithms = ["hang-ctc", "ctc-pid"]
+[[scenarios]]
+levels = [[0.0, 0.0], [0.3, 0.4]]
+t_changes = [0.05]
+t_move = 0.15
+t_end = 0.3
+[montecarlo]
+samples = 2
+seed = 5
+[montecarlo.measurement]
+qd_sigma = { dist = "uniform", min = 0.0, max = 0.02 }
+"""
+
+
+def test_a_hung_run_in_a_study_times_out_and_its_task_goes_on(tmp_path, stable_rows):
+    """Pool: a run whose step never returns is a failed row 'timed out after 2 s', its worker replaced;
+    the other runs of its task and of the study are done, with the rows of a study without it."""
+    import tests.misbehaving  # noqa: F401 - registers hang-ctc in the driver (the workers: --import)
+
+    study = parse_study(HUNG)
+    engine = PoolEngine(1, imports=("tests.misbehaving",), check_source=False, run_timeout=2.0)
+    outcome = _run(study, tmp_path / "hung", engine, task_seconds=100)
+    assert outcome.complete
+    rows = read_table(tmp_path / "hung").to_pylist()
+    assert len(rows) == study.n_runs == 6
+    hung = [r for r in rows if r["algo"] == "hang-ctc"]
+    assert len(hung) == 3
+    assert all(r["status"] == "failed" and r["reason"].startswith("timed out after 2 s") for r in hung)
+    _run(parse_study(HUNG.replace('"hang-ctc", ', "")), tmp_path / "plain", PoolEngine(1, check_source=False))
+    ours = [r for r in stable_rows(tmp_path / "hung") if r["algo"] == "ctc-pid"]
+    assert ours == stable_rows(tmp_path / "plain")

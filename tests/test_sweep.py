@@ -43,8 +43,13 @@ def test_resume_skips_finished_runs(tmp_path, monkeypatch):
     out = tmp_path / "r"
     first = sweep(_specs()[:2], out, grid="g", progress=False)
     calls = []
-    real = sweep_mod._work
-    monkeypatch.setattr(sweep_mod, "_work", lambda s, k: (calls.append(s.label()), real(s, k))[1])
+    real = sweep_mod._run_pool  # given the runs to do (they run in worker processes)
+
+    def counted(tasks, *a):
+        calls.extend(s.label() for s, _ in tasks)
+        return real(tasks, *a)
+
+    monkeypatch.setattr(sweep_mod, "_run_pool", counted)
     with pytest.raises(ConfigError, match="different grid"):
         sweep(_specs(), out, grid="g", resume=True, progress=False)
     # same grid, one row lost (as after an interruption): only that run is redone

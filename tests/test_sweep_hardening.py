@@ -17,6 +17,7 @@ from bench.results import NONDETERMINISTIC, Provenance, ResultsFile
 from bench.runner import RunSpec, run
 from bench.scenarios import Scenario
 from bench.sweep import sweep
+from bench.workers import process as worker_process
 from models.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -216,8 +217,8 @@ def test_watchdog_alone_ends_an_orphan(tmp_path):
         """
         import os, subprocess, sys, time
         child = subprocess.Popen([sys.executable, "-c",
-            "import os, time; from bench.sweep import _die_with_parent; "
-            "_die_with_parent(os.getppid(), use_pdeathsig=False); "
+            "import os, time; from bench.workers import die_with_parent; "
+            "die_with_parent(os.getppid(), use_pdeathsig=False); "
             "print(os.getpid(), flush=True); time.sleep(60)"],
             stdout=subprocess.PIPE, text=True)
         print(child.stdout.readline().strip(), flush=True)
@@ -253,7 +254,7 @@ def test_a_driver_only_algorithm_in_the_workers(tmp_path, monkeypatch, method):
     fix, not an exception); a forked worker inherits it and runs it as this process does."""
     from controllers import registry
 
-    monkeypatch.setattr(sweep_mod, "START_METHOD", method)
+    monkeypatch.setattr(worker_process, "START_METHOD", method)
     entry = registry.entry("ctc-pid")
     registry.register(type(entry)(**{**entry.__dict__, "name": "driver-only-ctc"}))
     try:
@@ -364,8 +365,13 @@ def test_resume_keeps_one_row_per_run(tmp_path, monkeypatch):
     later_a = dict(a, wall_s=123.0)
     rf.start([failed_a, a, later_a, b, b])
     calls = []
-    real = sweep_mod._work
-    monkeypatch.setattr(sweep_mod, "_work", lambda s, k: (calls.append(s), real(s, k))[1])
+    real = sweep_mod._run_pool  # given the runs to do (they run in worker processes)
+
+    def counted(tasks, *a):
+        calls.extend(s for s, _ in tasks)
+        return real(tasks, *a)
+
+    monkeypatch.setattr(sweep_mod, "_run_pool", counted)
     rows = sweep(specs, out, grid="g", resume=True, progress=False)
     assert calls == []
     assert [r["run_id"] for r in rows] == [s.run_id() for s in specs]
@@ -562,8 +568,8 @@ def test_forked_workers_keep_no_lock_and_die_of_sigterm(tmp_path, monkeypatch):
     inherit the sweep's SIGTERM handler: SIGTERM kills it (a crash, retried, then a failed row)."""
     import threading
 
-    assert threading.active_count() > 1 or sweep_mod.start_method() == "fork"
-    monkeypatch.setattr(sweep_mod, "START_METHOD", "fork")
+    assert threading.active_count() > 1 or worker_process.start_method() == "fork"
+    monkeypatch.setattr(worker_process, "START_METHOD", "fork")
     d = tmp_path / "d"
     d.mkdir()
     monkeypatch.setenv(ENV, str(d))
@@ -586,11 +592,11 @@ def test_start_method_forks_only_a_single_threaded_process(monkeypatch):
     other = threading.Thread(target=release.wait, daemon=True)
     other.start()
     try:
-        assert sweep_mod.start_method() == "spawn"
+        assert worker_process.start_method() == "spawn"
     finally:
         release.set()
         other.join()
     if threading.active_count() == 1:
-        assert sweep_mod.start_method() == ("fork" if sys.platform.startswith("linux") else "spawn")
-    monkeypatch.setattr(sweep_mod, "START_METHOD", "spawn")
-    assert sweep_mod.start_method() == "spawn"
+        assert worker_process.start_method() == ("fork" if sys.platform.startswith("linux") else "spawn")
+    monkeypatch.setattr(worker_process, "START_METHOD", "spawn")
+    assert worker_process.start_method() == "spawn"

@@ -62,6 +62,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="accept workers whose project source differs from the driver's (package versions must match)",
     )
     p.add_argument("--task-seconds", type=float, default=5.0, help="work per task [s] (default 5)")
+    p.add_argument(
+        "--run-timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="pool: time limit of every run [s]; a run over it is a failed row ('timed out') and its worker "
+        "is replaced (default: 300 s + 2 ms per unit of the run's expected cost)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument(
         "--replay", default=None, metavar="RUN_ID", help="with --study: run this row again and print it"
@@ -115,6 +123,7 @@ def main(a: argparse.Namespace) -> int:
         study.cluster,
         tuple(a.imports),
         not a.no_source_check,
+        a.run_timeout,
     )
     out = Path(a.out) if a.out else Path("results") / "robust" / study.name
     # SIGINT and SIGTERM stop the study with every finished row kept (also in a background job, which

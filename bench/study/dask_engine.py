@@ -9,7 +9,8 @@ fails with ``KilledWorker`` and its runs become failed rows. A :class:`StudyWork
 plugin runs :func:`bench.study.tasks.setup_worker` on every worker, also on those that join
 later; LocalCluster and SLURM workers get the pinned thread counts in their environment before
 they start. :meth:`DaskEngine.map_unordered` is the submission loop of both the study and
-``sweep --engine dask``.
+``sweep --engine dask``. A run has no time limit here (the pool's supervisor does not reach a
+cluster), and its row reaches the driver when its whole task has finished.
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from typing import Any
 from bench.study.tasks import (
     MAX_RETRIES,
     PINNED_THREADS,
-    WORKER_START_TIMEOUT,
     Task,
     check_versions,
     expected_versions,
@@ -29,6 +29,7 @@ from bench.study.tasks import (
     run_batch,
     setup_worker,
 )
+from bench.workers import WORKER_START_TIMEOUT
 from models.errors import ConfigError
 
 try:

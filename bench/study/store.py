@@ -24,19 +24,15 @@ import json
 import math
 import os
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from bench.folder_lock import hold
 from bench.results import COLUMNS, NONDETERMINISTIC
 from bench.study.perturbations import NOMINAL_CLASS
 from bench.study.spec import Study
 from models.errors import ConfigError
-
-try:
-    import fcntl
-except ImportError:  # not POSIX: no folder lock
-    fcntl = None  # type: ignore[assignment]
 
 RUNS_FILE = "runs.parquet"
 PARTS_DIR = "parts"
@@ -182,25 +178,9 @@ def study_metadata(out: Path) -> dict[str, str]:
     raise ConfigError(f"results: no study metadata in the Parquet files of {out}")
 
 
-@contextlib.contextmanager
-def locked(out: Path) -> Iterator[None]:
+def locked(out: Path) -> contextlib.AbstractContextManager[None]:
     """An exclusive lock on the folder: a second study into it gets a ConfigError at once."""
-    if fcntl is None:
-        yield
-        return
-    fd = os.open(out / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise ConfigError(f"out: {out} is in use by another study") from None
-        try:
-            yield
-        finally:
-            with contextlib.suppress(OSError):
-                os.unlink(out / LOCK_FILE)  # while still holding it
-    finally:
-        os.close(fd)
+    return hold(out, LOCK_FILE, "study")
 
 
 class StudyStore:

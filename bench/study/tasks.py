@@ -3,7 +3,8 @@
 A :class:`Task` is a batch of study items (about ``task_seconds`` of work, sized by
 :class:`bench.study.driver.Batcher`). Each engine's workers first run :func:`setup_worker`
 (pinned BLAS/OpenMP threads, the ``--import`` modules, the controllers), then run tasks with
-:func:`run_batch`. Every worker reports its package versions and the hash of the project's
+:func:`iter_batch` (the pool: one row per run as it finishes) or :func:`run_batch` (Dask: the
+task's rows at once). Every worker reports its package versions and the hash of the project's
 source; a worker whose mujoco, numpy, project version or source differs from the driver's is an
 error (:class:`VersionMismatch`), because bit-identical rows depend on them. Each task carries the
 driver's versions and checks them again, which also catches a worker that joins late.
@@ -18,6 +19,7 @@ import os
 import platform
 import socket
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cache
 from importlib import metadata
@@ -28,7 +30,7 @@ from bench.study.spec import Item, Study
 from models.errors import ConfigError
 
 MAX_RETRIES = 2
-"""A task whose worker dies is retried this many times; then its runs are failed rows."""
+"""A run whose worker dies is retried this many times; then it is a failed row."""
 CHECKED_VERSIONS = ("eddm-bench", "mujoco", "numpy", "eddm-bench source")
 """Versions equal on the driver and every worker (the source hash only with ``check_source``)."""
 PINNED_THREADS = {
@@ -39,7 +41,6 @@ PINNED_THREADS = {
     "NUMEXPR_NUM_THREADS": "1",
 }
 """Every worker's environment: one BLAS/OpenMP thread (a run is single-threaded; workers run in parallel)."""
-WORKER_START_TIMEOUT = 300.0  # [s]
 
 
 class VersionMismatch(ConfigError):  # noqa: N818 - a ConfigError, as the project's others
@@ -115,12 +116,18 @@ def check_versions(workers: dict[str, dict[str, str]], expected: tuple[tuple[str
 # -- in a worker ----------------------------------------------------------------------------------
 
 
-def run_batch(task: Task) -> list[dict[str, Any]]:
-    """Run every item of a task in this process (the function every engine's workers call)."""
+def iter_batch(task: Task) -> Iterator[dict[str, Any]]:
+    """The row of every item of a task, each as soon as it is run (in this process)."""
     from bench.study.loop import run_item
 
     check_versions({f"{socket.gethostname()}:{os.getpid()}": local_versions()}, task.expected)
-    return [run_item(task.study, item) for item in task.items]
+    for item in task.items:
+        yield run_item(task.study, item)
+
+
+def run_batch(task: Task) -> list[dict[str, Any]]:
+    """Every row of a task at once (the function a Dask worker calls)."""
+    return list(iter_batch(task))
 
 
 def setup_worker(imports: tuple[str, ...]) -> None:
@@ -143,6 +150,12 @@ def setup_worker(imports: tuple[str, ...]) -> None:
     from controllers.registry import algorithms
 
     algorithms()
+
+
+def worker_hello(imports: tuple[str, ...]) -> dict[str, str]:
+    """A pool worker's start: :func:`setup_worker`, then its versions (checked by the driver)."""
+    setup_worker(imports)
+    return local_versions()
 
 
 def check_imports(imports: tuple[str, ...]) -> None:
