@@ -3,7 +3,13 @@
 import io
 import json
 import math
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -18,6 +24,8 @@ from bench.study.spec import parse_study
 from bench.study.store import RUNS_FILE, read_table
 from bench.study.summary import read_summary
 from models.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
 
 STUDY = """
 name = "store"
@@ -171,3 +179,56 @@ def test_bad_study_file_on_the_cli_is_one_line(tmp_path, capsys):
     assert err.count("\n") == 1 and "montecarlo.samples" in err
     assert not (tmp_path / "o").exists()
     assert main(["robust", "--study", str(path), "--engine", "pool", "--local", "2"]) == 2
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except FileNotFoundError:
+        return False
+
+
+def _wait_for(cond, timeout: float, what: str) -> None:
+    t0 = time.monotonic()
+    while not cond():
+        assert time.monotonic() - t0 < timeout, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_sigkill_of_robust_keeps_every_row_finished_before(tmp_path, monkeypatch, stable_rows):
+    """`robust` SIGKILLed 1.2 s after its 4th run started (and hung) keeps the 3 rows finished before (they
+    are journalled as they come, not every 30 s); its worker dies too; --resume completes to the rows of
+    an uninterrupted study."""
+    import tests.misbehaving  # noqa: F401 - counted-ctc, in the driver (its workers: --import)
+
+    text = STUDY.replace('["ctc-pid", "mpc-npla"]', '["counted-ctc"]').replace("samples = 4", "samples = 2")
+    path = tmp_path / "journal.toml"
+    path.write_text(text)
+    notes, out = tmp_path / "notes", tmp_path / "out"
+    notes.mkdir()
+    monkeypatch.setenv("MISBEHAVING_DIR", str(notes))
+    args = ["--out", str(out), "--jobs", "1", "--quiet", "--no-source-check", "--import", "tests.misbehaving"]
+    cmd = [sys.executable, "-m", "bench", "robust", "--study", str(path), *args]
+    env = dict(os.environ, MISBEHAVING_HANG_AT="4")
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stderr=subprocess.DEVNULL)
+    try:
+        _wait_for(lambda: (notes / "hanging").exists() or proc.poll() is not None, 120, "the 4th run")
+        assert proc.poll() is None
+        time.sleep(1.2)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        proc.kill()
+    worker = int((notes / "hanging").read_text())
+    _wait_for(lambda: not _alive(worker), 5, "the worker to die with its driver")
+    kept = read_table(out).to_pylist()
+    assert len(kept) == 3
+
+    monkeypatch.setenv("MISBEHAVING_DIR", str(tmp_path))  # no MISBEHAVING_HANG_AT: nothing hangs
+    whole = tmp_path / "whole"
+    run_study(parse_study(text), whole, PoolEngine(1, imports=("tests.misbehaving",), check_source=False))
+    reference = {r["run_id"]: r for r in stable_rows(whole)}
+    assert all(reference[r["run_id"]] == r for r in stable_rows(kept))
+    assert main(["robust", "--study", str(path), *args, "--resume"]) == 0
+    assert stable_rows(out) == stable_rows(whole)

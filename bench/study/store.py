@@ -4,12 +4,17 @@ Layout of an output folder::
 
     OUT/provenance.json      study identity, versions, engine and workers, wall time
     OUT/study.toml           the study file as run
+    OUT/parts/part-NNNNNN.jsonl     the journal of the part being filled: one JSON row per line
     OUT/parts/part-NNNNNN.parquet   rows as they finish, one file per flush (written atomically)
     OUT/runs.parquet         all rows, one per run, in study order (when the study is complete)
 
-Rows stream into part files: a flush every ``ROWS_PER_PART`` rows or ``FLUSH_SECONDS``,
-each part written to a temporary name, fsync'd and renamed, so an interrupted study loses at
-most the rows not yet flushed and a part file is never torn. When every run has a row the parts
+Each row is appended to the journal as it reaches the driver (one ``write``: a SIGKILL of the
+driver loses none of them; fsync'd at least every ``JOURNAL_SYNC_SECONDS`` while rows come, for
+a power cut), and buffered for the part file: a flush every ``ROWS_PER_PART`` rows or
+``FLUSH_SECONDS`` writes the part to a temporary name, fsync's and renames it, then removes its
+journal, so a part file is never torn. A journal left by a killed driver is turned into its part
+file by ``--resume`` (a torn last line is dropped: that run is run again), and
+:func:`read_table` reads it meanwhile. When every run has a row the parts
 are compacted into ``runs.parquet`` (row groups of ``ROW_GROUP`` rows, in study order: the file
 does not depend on the number of workers, except for the timing columns). Where a run has
 several rows (a failed run re-run by ``--resume``), the last finished one is kept. The study's
@@ -31,7 +36,7 @@ from typing import Any
 from bench.folder_lock import hold
 from bench.results import COLUMNS, NONDETERMINISTIC
 from bench.study.perturbations import NOMINAL_CLASS
-from bench.study.spec import Study
+from bench.study.spec import Study, parse_study
 from models.errors import ConfigError
 
 RUNS_FILE = "runs.parquet"
@@ -42,7 +47,9 @@ LOCK_FILE = ".study.lock"
 ROWS_PER_PART = 2000
 """Rows per part file (at most)."""
 FLUSH_SECONDS = 30.0  # [s]
-"""Buffered rows are flushed at least this often."""
+"""Buffered rows are written as a part file at least this often (the journal holds them meanwhile)."""
+JOURNAL_SYNC_SECONDS = 1.0  # [s]
+"""The journal is fsync'd at least this often while rows come."""
 ROW_GROUP = 10_000
 """Rows per row group of runs.parquet."""
 RERUN_STATUSES = ("failed",)
@@ -128,14 +135,51 @@ def _part_files(out: Path) -> list[Path]:
     return sorted(d.glob("part-*.parquet")) if d.is_dir() else []
 
 
+def _journal_files(out: Path) -> list[Path]:
+    """Journals whose part file was not written (a journal beside its part file is left over)."""
+    d = out / PARTS_DIR
+    found = sorted(d.glob("part-*.jsonl")) if d.is_dir() else []
+    return [j for j in found if not j.with_suffix(".parquet").exists()]
+
+
+def _read_journal(path: Path) -> list[dict[str, Any]]:
+    """The rows of a journal; a line that does not parse (torn by a kill) is dropped."""
+    rows = []
+    try:
+        text = path.read_bytes().decode(errors="replace")
+    except OSError as exc:
+        raise ConfigError(f"results: cannot read {path}: {exc.strerror}") from None
+    for line in text.splitlines():
+        try:
+            row = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(row, dict) and "run_id" in row:
+            rows.append(row)
+    return rows
+
+
+def _journal_schema(out: Path, files: list[Path]):  # noqa: ANN202 - a pyarrow.Schema
+    """The schema of a folder's rows: its Parquet files', else built from its study.toml."""
+    import pyarrow.parquet as pq
+
+    if files:
+        return pq.read_schema(files[0])
+    try:
+        return schema(parse_study((out / STUDY_FILE).read_text(), str(out / STUDY_FILE)))
+    except OSError as exc:
+        raise ConfigError(f"results: a journal in {out} without {STUDY_FILE}: {exc.strerror}") from None
+
+
 def read_table(out: Path, columns_: list[str] | None = None):  # noqa: ANN201 - a pyarrow.Table
-    """Every row of a study folder (runs.parquet and parts), one per run (see the module docstring)."""
+    """Every row of a study folder (runs.parquet, parts, journals), one per run (see the module docstring)."""
     pa = _pa()
     import pyarrow.parquet as pq
 
     out = Path(out)
     files = ([out / RUNS_FILE] if (out / RUNS_FILE).is_file() else []) + _part_files(out)
-    if not files:
+    journals = [(j, rows) for j in _journal_files(out) if (rows := _read_journal(j))]
+    if not files and not journals:
         raise ConfigError(
             f"results: no {RUNS_FILE} or part files in {out}; run `python -m bench robust --study FILE` first"
         )
@@ -145,6 +189,11 @@ def read_table(out: Path, columns_: list[str] | None = None):  # noqa: ANN201 - 
             tables.append(pq.read_table(f, columns=columns_))
         except (OSError, pa.ArrowException) as exc:
             raise ConfigError(f"results: {f} cannot be read as Parquet: {exc}") from None
+    if journals:
+        sch = _journal_schema(out, files)
+        for _, rows in journals:
+            table = to_table(rows, sch)
+            tables.append(table.select(columns_) if columns_ is not None else table)
     try:
         table = pa.concat_tables(tables, promote_options="default")
     except pa.ArrowException as exc:
@@ -201,6 +250,9 @@ class StudyStore:
         self._buffer: list[dict[str, Any]] = []
         self._last_flush = time.monotonic()
         self._next_part = 0
+        self._journal: int | None = None
+        """The open journal of the part being filled (a file descriptor)."""
+        self._last_sync = time.monotonic()
 
     def prepare(self, resume: bool) -> set[str]:
         """Check the folder and return the run ids already done (kept on resume; failed ones re-run).
@@ -210,7 +262,7 @@ class StudyStore:
         """
         out = self.out
         prov = _read_json(out / PROVENANCE_FILE)
-        has_rows = (out / RUNS_FILE).is_file() or bool(_part_files(out))
+        has_rows = (out / RUNS_FILE).is_file() or bool(_part_files(out)) or bool(_journal_files(out))
         if prov is not None and prov.get("identity") != self.study.identity():
             raise ConfigError(
                 f"out: {out} holds results of another study ({prov.get('study')!r}, "
@@ -225,6 +277,7 @@ class StudyStore:
             )
         done: set[str] = set()
         if has_rows:
+            self._recover()
             table = read_table(out, ["run_id", "status"])
             for rid, st in zip(
                 table.column("run_id").to_pylist(), table.column("status").to_pylist(), strict=True
@@ -239,9 +292,45 @@ class StudyStore:
         (out / STUDY_FILE).write_text(self.study.text)
         return done
 
+    def _recover(self) -> None:
+        """Turn the journals a killed driver left into part files (and drop those already written)."""
+        parts = self.out / PARTS_DIR
+        for j in sorted(parts.glob("part-*.jsonl")):
+            if not j.with_suffix(".parquet").exists() and (rows := _read_journal(j)):
+                _write_atomic(to_table(rows, self.schema), j.with_suffix(".parquet"))
+            j.unlink()
+
+    def _journal_path(self) -> Path:
+        return self.out / PARTS_DIR / f"part-{self._next_part:06d}.jsonl"
+
+    def _log(self, rows: list[dict[str, Any]]) -> None:
+        """Append rows to the journal, one JSON line each, in one write (fsync'd once a second)."""
+        if not rows:
+            return
+        if self._journal is None:
+            self._journal = os.open(self._journal_path(), os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        lines = (json.dumps(r, allow_nan=True, separators=(",", ":"), default=_plain) for r in rows)
+        data = "".join(line + "\n" for line in lines).encode()
+        view = memoryview(data)
+        while view:
+            view = view[os.write(self._journal, view) :]
+        if time.monotonic() - self._last_sync >= JOURNAL_SYNC_SECONDS:
+            os.fsync(self._journal)
+            self._last_sync = time.monotonic()
+
+    def _close_journal(self, remove: bool) -> None:
+        if self._journal is not None:
+            os.close(self._journal)
+            self._journal = None
+        if remove:
+            with contextlib.suppress(FileNotFoundError):
+                self._journal_path().unlink()
+
     def add(self, rows: Iterable[dict[str, Any]]) -> None:
-        """Buffer finished rows; flush when the buffer is full or old."""
+        """Journal and buffer finished rows; write a part file when the buffer is full or old."""
+        rows = list(rows)
         self._buffer.extend(rows)
+        self._log(rows)
         if (
             len(self._buffer) >= self.rows_per_part
             or time.monotonic() - self._last_flush >= self.flush_seconds
@@ -249,12 +338,14 @@ class StudyStore:
             self.flush()
 
     def flush(self) -> None:
-        """Write the buffered rows as one part file."""
+        """Write the buffered rows as one part file, then remove their journal."""
         self._last_flush = time.monotonic()
         if not self._buffer:
+            self._close_journal(remove=True)
             return
         path = self.out / PARTS_DIR / f"part-{self._next_part:06d}.parquet"
         _write_atomic(to_table(self._buffer, self.schema), path)
+        self._close_journal(remove=True)
         self._next_part += 1
         self._buffer = []
 
@@ -276,9 +367,16 @@ class StudyStore:
         ranked = sorted(range(len(table)), key=rank)
         table = table.take(pa.array(ranked, pa.int64()))
         _write_atomic(table, self.out / RUNS_FILE)
-        for f in _part_files(self.out):
+        for f in [*_part_files(self.out), *(self.out / PARTS_DIR).glob("part-*.jsonl")]:
             f.unlink()
         return self.out / RUNS_FILE
+
+
+def _plain(value: Any) -> Any:
+    """A NumPy scalar in a row as the Python value JSON can hold (floats round-trip exactly)."""
+    if hasattr(value, "item"):
+        return value.item()
+    raise TypeError(f"a row value of type {type(value).__name__} cannot be journalled")
 
 
 def _read_json(path: Path) -> dict[str, Any] | None:
