@@ -211,14 +211,6 @@ class _Worker:
             self.process.kill()
         self.process.join(timeout=2.0)
 
-    def stop(self) -> None:
-        """Ask the worker to exit, then kill it if it has not within 2 s."""
-        if self.process.is_alive():
-            with contextlib.suppress(OSError, EOFError):
-                self.conn.send(None)
-            self.process.join(timeout=2.0)
-        self.kill()
-
     def close(self) -> None:
         with contextlib.suppress(OSError):
             self.conn.close()
@@ -231,8 +223,9 @@ class Supervisor:
     ----------
     fn : the worker function, ``fn(payload) -> iterable of outputs`` (module-level, for spawn).
     jobs : the number of worker processes.
-    init : run once in each worker before its first job; its value is the worker's hello,
-        given to ``on_ready(name, hello)`` in this process (a version check may raise there).
+    init : run once in each worker before its first job; its value is the worker's hello.
+    on_ready : ``on_ready(name, hello)``, in this process, as each worker (also a replacement)
+        is ready; it may raise (a version check), which stops :meth:`run`.
     shrink : ``shrink(output, exc)``, in the worker, for an output that does not pickle.
     method : 'fork' or 'spawn' (default :func:`start_method`).
     env : environment variables every worker starts with.
