@@ -9,6 +9,7 @@ from bench.results import NONDETERMINISTIC, ResultsFile
 from bench.runner import RunSpec
 from bench.scenarios import Scenario
 from bench.sweep import sweep
+from bench.workers import process as worker_process
 from models.errors import ConfigError
 
 SHORT = {"levels": ((0.0, 0.0), (0.3, 0.4)), "t_changes": (0.05,), "t_move": 0.2, "t_end": 0.3}
@@ -82,6 +83,7 @@ def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
         return real(spec)
 
     monkeypatch.setattr(sweep_mod, "run", flaky)
+    monkeypatch.setattr(worker_process, "START_METHOD", "fork")  # a forked worker sees the patched run
     rows = sweep(_specs(), tmp_path / "f", progress=False)
     by_algo = {r["algo"]: r for r in rows}
     assert by_algo["mpc-npla"]["status"] == "failed" and "boom" in by_algo["mpc-npla"]["reason"]

@@ -300,6 +300,7 @@ def _sweep_cli(grid: Path, out: Path, *extra: str) -> int:
 def test_exit_code_3_when_a_run_failed_or_is_unstable(tmp_path, monkeypatch, capsys):
     """sweep exits 3 if any run failed or is unstable, 0 with --allow-failures or when all are ok."""
     grid = _grid(tmp_path)
+    monkeypatch.setattr(worker_process, "START_METHOD", "fork")  # a forked worker sees the patched run
     assert _sweep_cli(grid, tmp_path / "ok") == 0
     for status in ("failed", "unstable"):
 
