@@ -360,7 +360,8 @@ def _cmd_sweep(a: argparse.Namespace) -> int:
         from bench.study.engines import make_engine
 
         engine = make_engine(
-            "dask", address=a.address, local=a.local, slurm_jobs=a.slurm_jobs, imports=tuple(a.import_)
+            "dask", address=a.address, local=a.local, slurm_jobs=a.slurm_jobs, imports=tuple(a.import_),
+            run_timeout=a.run_timeout,
         )
         info = engine.start()
         print(f"engine {info['engine']} at {info['address']}, {len(info['workers'])} workers", file=sys.stderr)

@@ -235,3 +235,40 @@ def test_a_hung_run_in_a_study_times_out_and_its_task_goes_on(tmp_path, stable_r
     _run(parse_study(HUNG.replace('"hang-ctc", ', "")), tmp_path / "plain", PoolEngine(1, check_source=False))
     ours = [r for r in stable_rows(tmp_path / "hung") if r["algo"] == "ctc-pid"]
     assert ours == stable_rows(tmp_path / "plain")
+
+
+def test_the_worker_and_engine_modules_import_no_cycle():
+    """The supervisor, the sweep, the folder lock and the study's engines, tasks, driver and store import
+    each other (at any depth, also inside functions) without a cycle."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    files = [*sorted((root / "bench" / "workers").glob("*.py")), root / "bench" / "sweep.py"]
+    files += [root / "bench" / "folder_lock.py"]
+    study = ("engines", "dask_engine", "tasks", "driver", "store")
+    files += [root / "bench" / "study" / f"{m}.py" for m in study]
+    name = {f: ".".join(f.relative_to(root).with_suffix("").parts).removesuffix(".__init__") for f in files}
+    ours = set(name.values())
+    graph = {
+        name[f]: {
+            n.module
+            for n in ast.walk(ast.parse(f.read_text()))
+            if isinstance(n, ast.ImportFrom) and n.module in ours and n.module != name[f]
+        }
+        for f in files
+    }
+    state: dict[str, int] = {}
+
+    def visit(m: str, path: tuple[str, ...]) -> None:
+        assert state.get(m) != 1, f"import cycle: {' -> '.join((*path, m))}"
+        if state.get(m) == 2:
+            return
+        state[m] = 1
+        for dep in sorted(graph[m]):
+            visit(dep, (*path, m))
+        state[m] = 2
+
+    for m in sorted(graph):
+        visit(m, ())
+    assert graph["bench.study.dask_engine"] == {"bench.study.tasks", "bench.workers"}

@@ -73,17 +73,25 @@ def test_a_run_whose_step_never_returns_times_out_and_the_sweep_goes_on(tmp_path
 
 
 def test_run_timeout_on_the_cli(tmp_path, forked, capsys):
-    """`sweep --run-timeout 1`: the hung run is listed as failed (timed out), exit 3; a bad value, exit 2."""
+    """`sweep --run-timeout 1`: the hung run is listed as failed (timed out), exit 3; a bad value, or the
+    option with Dask, is one line and exit 2 (sweep and robust)."""
     grid = tmp_path / "g.toml"
     grid.write_text(GRID.format(algos='"hang-ctc", "ctc-pid"'))
     args = ["sweep", "--grid", str(grid), "--out", str(tmp_path / "out"), "--jobs", "1", "--quiet"]
     assert main([*args, "--run-timeout", "1"]) == 3
     err = capsys.readouterr().err
     assert "failed: hang-ctc" in err and "timed out after 1 s" in err, err
-    for bad in ("0", "-1", "nan", "inf"):
-        assert main([*args, "--run-timeout", bad]) == 2
-        err = capsys.readouterr().err.strip()
-        assert err.startswith("error: run-timeout: must be a number of seconds > 0") and "\n" not in err
+    study_file = ROOT / "studies" / "eddm_robustness.toml"
+    study = ["robust", "--study", str(study_file), "--out", str(tmp_path / "r")]
+    for command in (args, study):
+        for bad in ("0", "-1", "nan", "inf"):
+            assert main([*command, "--run-timeout", bad]) == 2
+            err = capsys.readouterr().err.strip()
+            assert err.startswith("error: run-timeout: must be a number of seconds > 0") and "\n" not in err
+        assert main([*command, "--engine", "dask", "--local", "1", "--run-timeout", "5"]) == 2
+        err = capsys.readouterr().err
+        assert err == "error: run-timeout: applies to --engine pool, not to --engine dask\n"
+    assert not (tmp_path / "r").exists()
 
 
 def test_a_stopped_worker_is_killed_and_replaced(tmp_path, forked, monkeypatch):
