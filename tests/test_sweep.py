@@ -9,6 +9,7 @@ from bench.results import NONDETERMINISTIC, ResultsFile
 from bench.runner import RunSpec
 from bench.scenarios import Scenario
 from bench.sweep import sweep
+from bench.workers import process as worker_process
 from models.errors import ConfigError
 
 SHORT = {"levels": ((0.0, 0.0), (0.3, 0.4)), "t_changes": (0.05,), "t_move": 0.2, "t_end": 0.3}
@@ -43,8 +44,13 @@ def test_resume_skips_finished_runs(tmp_path, monkeypatch):
     out = tmp_path / "r"
     first = sweep(_specs()[:2], out, grid="g", progress=False)
     calls = []
-    real = sweep_mod._work
-    monkeypatch.setattr(sweep_mod, "_work", lambda s, k: (calls.append(s.label()), real(s, k))[1])
+    real = sweep_mod._run_pool  # given the runs to do (they run in worker processes)
+
+    def counted(tasks, *a):
+        calls.extend(s.label() for s, _ in tasks)
+        return real(tasks, *a)
+
+    monkeypatch.setattr(sweep_mod, "_run_pool", counted)
     with pytest.raises(ConfigError, match="different grid"):
         sweep(_specs(), out, grid="g", resume=True, progress=False)
     # same grid, one row lost (as after an interruption): only that run is redone
@@ -77,6 +83,7 @@ def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
         return real(spec)
 
     monkeypatch.setattr(sweep_mod, "run", flaky)
+    monkeypatch.setattr(worker_process, "START_METHOD", "fork")  # a forked worker sees the patched run
     rows = sweep(_specs(), tmp_path / "f", progress=False)
     by_algo = {r["algo"]: r for r in rows}
     assert by_algo["mpc-npla"]["status"] == "failed" and "boom" in by_algo["mpc-npla"]["reason"]
