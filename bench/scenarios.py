@@ -157,7 +157,8 @@ class Scenario:
     t_end: float = 2.5
     """Simulation horizon [s], at most MAX_T_END."""
     zu_torque: float | None = None
-    """Zu: torque added to joint zu_joint [N m]; None = the robot's default (EDDM: 4 N m)."""
+    """Zu: torque added to joint zu_joint [N m]; None = the robot's default (EDDM: 4 N m; other arms: 25 % of that
+    joint's limit)."""
     zu_time: float = 1.25
     """Zu: time from which the torque acts [s]."""
     payload_distance: float | None = None
@@ -198,7 +199,7 @@ class Scenario:
             set_(self, "zu_joint", _zu_default(rob)[0])
         set_(self, "zu_joint", check_int("zu_joint", self.zu_joint, 0, rob.n - 1, f" (a joint of {rob.key})"))
         if self.zu_torque is None:
-            set_(self, "zu_torque", _zu_default(rob)[1])
+            set_(self, "zu_torque", _zu_default(rob, self.zu_joint)[1])
         set_(self, "zu_torque", check_float("zu_torque", self.zu_torque, -MAX_TORQUE, MAX_TORQUE, unit=" [N m]"))
         if self.payload_distance is not None:
             set_(self, "payload_distance", check_float("payload_distance", self.payload_distance, 0.0, 10.0, True, False, " [m]"))
@@ -407,7 +408,8 @@ def compute_substeps(compute_us: float, scale: float, Tp: float) -> int:
     return max(0, math.ceil(steps - 1e-9 * max(1.0, steps)))
 
 
-def _zu_default(rob: Robot) -> tuple[int, float]:
+def _zu_default(rob: Robot, joint: int | None = None) -> tuple[int, float]:
+    """(joint, torque [N m]) of Zu: the EDDM's preset (4 N m), else a share of the limit of the joint it acts on."""
     if rob.is_eddm:
         return presets.ZU_JOINT, presets.ZU_TORQUE
-    return rob.default_zu()
+    return rob.default_zu(joint)

@@ -104,9 +104,12 @@ class Robot:
         c = np.clip(a - np.minimum(LEVEL_DOWN, 0.15 * half), lo, hi)
         return tuple(tuple(float(v) for v in lv) for lv in (a, b, c))
 
-    def default_zu(self) -> tuple[int, float]:
-        """(joint index, torque [N m]) of the ``Zu`` disturbance."""
-        j = 1 if self.n > 1 else 0
+    def default_zu(self, joint: int | None = None) -> tuple[int, float]:
+        """(joint index, torque [N m]) of the ``Zu`` disturbance: ZU_FRACTION of the limit of the joint it acts on.
+
+        ``joint``: the joint it acts on (index from 0); None = the second joint (the first of a 1-joint arm).
+        """
+        j = (1 if self.n > 1 else 0) if joint is None else int(joint)
         return j, float(ZU_FRACTION * self.u_max[j])
 
     def default_payload_distance(self) -> float:

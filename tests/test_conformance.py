@@ -100,3 +100,11 @@ def test_zu_acts_on_the_chosen_joint(menagerie):
     tau = sc.external_torque(2.0)
     assert tau.shape == (7,) and tau[4] == 2.5 and np.count_nonzero(tau) == 1
     assert not sc.external_torque(1.0).any()
+
+def test_zu_default_is_a_quarter_of_the_limit_of_its_joint(menagerie):
+    """Without zu_torque, Zu is 25 % of the torque limit of the joint it acts on (iiwa14: 80 N m on joint 2, 44 on joint 4)."""
+    default = Scenario(robot="menagerie:kuka_iiwa_14", dist="Zu")
+    assert default.zu_joint == 1 and default.zu_torque == 80.0
+    elbow = Scenario(robot="menagerie:kuka_iiwa_14", dist="Zu", zu_joint=3)
+    assert elbow.zu_torque == 44.0 and elbow.external_torque(2.0)[3] == 44.0
+    assert Scenario(robot="eddm", dist="Cf+Zu", zu_joint=0).zu_torque == 4.0  # the EDDM keeps the paper's 4 N m
