@@ -67,7 +67,8 @@ class RunSpec:
     def context(self) -> Context:
         """What the controller's per-scenario defaults depend on."""
         sc = self.scenario
-        return Context(sc.Tc, sc.ref, sc.delay, sc.robot_obj.controller_model(), sc.robot, tuple(sc.levels[0]))
+        reference = sc.reference(np.arange(sc.n_samples + 1) * sc.Tc)
+        return Context(sc.Tc, sc.ref, sc.delay, sc.robot_obj.controller_model(), sc.robot, tuple(sc.levels[0]), reference)
 
     def controller_options(self) -> dict[str, Any]:
         """Options with the entry's per-scenario defaults filled in (e.g. N by Tc, T_ref for steps)."""

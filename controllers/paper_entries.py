@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from controllers import defaults as D
@@ -39,19 +40,39 @@ def mpc_defaults(ctx: Context, options: dict[str, Any]) -> dict[str, Any]:
     return opts
 
 
+def _ctc_alpha(ctx: Context, opts: dict[str, Any], floor: float, two_dof: bool) -> tuple[float, ...]:
+    """Per-joint poles of :func:`controllers.defaults.ctc_tuning` for the run's reference (floor without one)."""
+    if ctx.reference is None:
+        return (floor,) * ctx.robot.n
+    from controllers.ctc import CtcPid2dofConfig
+
+    t_f, feedforward = None, True
+    if two_dof:
+        t_f, feedforward = opts.get("t_f", CtcPid2dofConfig.t_f), opts.get("feedforward", True)
+        if not (isinstance(t_f, (int, float)) and not isinstance(t_f, bool) and math.isfinite(t_f) and t_f > 0):
+            return (floor,) * ctx.robot.n  # the config refuses it with its own message
+    compensation = opts.get("coulomb_compensation", True)
+    tuning = D.ctc_tuning(
+        ctx.robot, ctx.Tc, tuple(a[:-1] for a in ctx.reference), floor, delay=ctx.delay,
+        coulomb_compensation=compensation is not False, prefilter_t_f=None if t_f is None else float(t_f),
+        feedforward=feedforward is not False, cache_key=ctx.robot_key,
+    )  # fmt: skip
+    return tuning.alpha
+
+
 def ctc_defaults(ctx: Context, options: dict[str, Any]) -> dict[str, Any]:
-    """The paper's tuning on the EDDM; ALPHA rad/s on every joint of any other arm."""
+    """The paper's tuning on the EDDM; on any other arm per-joint poles from ALPHA up (:func:`controllers.defaults.ctc_tuning`)."""
     opts = dict(options)
-    if not _is_eddm(ctx):
-        opts.setdefault("alpha", (D.ALPHA,) * ctx.robot.n)
+    if not _is_eddm(ctx) and "alpha" not in opts:
+        opts["alpha"] = _ctc_alpha(ctx, opts, D.ALPHA, two_dof=False)
     return opts
 
 
 def ctc2dof_defaults(ctx: Context, options: dict[str, Any]) -> dict[str, Any]:
-    """The paper's tuning on the EDDM; ALPHA_2DOF rad/s on every joint of any other arm."""
+    """The paper's tuning on the EDDM; on any other arm per-joint poles from ALPHA_2DOF up, for the prefiltered reference."""
     opts = dict(options)
-    if not _is_eddm(ctx):
-        opts.setdefault("alpha", (D.ALPHA_2DOF,) * ctx.robot.n)
+    if not _is_eddm(ctx) and "alpha" not in opts:
+        opts["alpha"] = _ctc_alpha(ctx, opts, D.ALPHA_2DOF, two_dof=True)
     return opts
 
 

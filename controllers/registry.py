@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Any
 
+import numpy as np
+
 from controllers.base import Controller
 from models.errors import ConfigError
 from models.robot import RobotModel
@@ -51,6 +53,9 @@ class Context:
     """The robot's name as given to --robot."""
     q0: tuple[float, ...] | None = None
     """The configuration the run starts from [rad] (n,), e.g. for tuning from M(q0)."""
+    reference: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, compare=False, repr=False)
+    """The run's reference at the samples k Tc, k = 0..n_samples: ``(q, qd, qdd)``, each (n_samples + 1, n)
+    [rad, rad/s, rad/s^2], e.g. for tuning to the torque it asks for; None when not known."""
 
 
 DefaultsFn = Callable[[Context, dict[str, Any]], dict[str, Any]]

@@ -20,6 +20,8 @@ ARMS = (
     "ufactory_lite6",
 )
 """The shipped arms, by Menagerie name."""
+LIGHT_WRIST = Path(__file__).resolve().parents[1] / "models" / "light_wrist_arm.xml"
+"""The project's own six-joint arm with a light, frictional wrist (outside the shipped Menagerie set)."""
 
 
 def arms_skip_reason() -> str | None:

@@ -9,6 +9,7 @@ from bench.runner import RunSpec, run
 from bench.scenarios import Scenario
 from controllers.ctc import SetpointPrefilter
 from controllers.registry import PREDICTIVE, algorithms, entry
+from tests.conftest import ARMS, LIGHT_WRIST
 
 PAPER = ("mpc-no", "mpc-npln", "mpc-npla", "ctc-pid", "ctc-pid2dof")
 ROBOTS = ("eddm", "menagerie:franka_emika_panda", "menagerie:universal_robots_ur5e")
@@ -58,16 +59,16 @@ def _prefiltered(result, t_f: float) -> np.ndarray:
     return np.array([pf.step(list(r))[0] for r in result.q_ref[:-1]])
 
 
-@pytest.mark.parametrize("arm", ["franka_emika_panda", "kuka_iiwa_14", "kinova_gen3", "ufactory_xarm7",
-                                 "universal_robots_ur5e", "universal_robots_ur10e", "ufactory_lite6"])
+@pytest.mark.parametrize("arm", [f"menagerie:{a}" for a in ARMS] + [f"mjcf:{LIGHT_WRIST}"])
 def test_new_arm_tracks_with_default_tuning(menagerie, arm):
-    """Default reference and tuning: all five paper controllers ok, within limits, max |e| < 10 mrad on the nominal arm.
+    """Default reference and tuning: all five paper controllers ok, within limits, max |e| < 10 mrad on the nominal arm
+    (the seven shipped arms and the project's own light-wrist arm, which none of the tuning was fitted to).
 
     CTC-PID2dof shapes the reference with its prefilter (T_F = 0.15 s), by design: its error is
-    measured against the prefiltered reference (README, 'A new arm').
+    measured against the prefiltered reference (README, 'Any rigid arm').
     """
     for algo in PAPER:
-        res = run(RunSpec.make(algo, Scenario(robot=f"menagerie:{arm}", dist="nominal")))
+        res = run(RunSpec.make(algo, Scenario(robot=arm, dist="nominal")))
         assert res.status == "ok", (algo, res.reason)
         assert np.all(np.abs(res.u_applied) <= res.spec.scenario.robot_obj.u_max + 1e-12)
         if algo == "ctc-pid2dof":
@@ -100,6 +101,7 @@ def test_zu_acts_on_the_chosen_joint(menagerie):
     tau = sc.external_torque(2.0)
     assert tau.shape == (7,) and tau[4] == 2.5 and np.count_nonzero(tau) == 1
     assert not sc.external_torque(1.0).any()
+
 
 def test_zu_default_is_a_quarter_of_the_limit_of_its_joint(menagerie):
     """Without zu_torque, Zu is 25 % of the torque limit of the joint it acts on (iiwa14: 80 N m on joint 2, 44 on joint 4)."""
