@@ -3,11 +3,18 @@
 - Prediction horizon: the paper's N for Tc in {10, 5, 2.5} ms (12, 18, 26), else
   ``ceil(HORIZON_S / Tc)``: the same 0.09 s horizon.
 - MPC weights on an arm other than the EDDM: ``psi_j = PSI`` [1/rad^2] on every joint, and
-  ``lam_j = psi_j * LAMBDA_SCALE * (T_h^2 / (2 M_jj))^2`` [1/(N m)^2], with ``T_h = N Tc`` and
-  ``M_jj`` the diagonal of M(q) at the run's start configuration (else the middle of the ranges): a torque increment on joint j
-  then weighs as much as the position error it makes within the horizon (``T_h^2 / (2 M_jj)``
-  rad per N m), times LAMBDA_SCALE. (For the EDDM this rule gives 1.3e-5 and 7.9e-3 where the
-  paper tuned 1e-4 and 1e-3; the paper's stay its defaults.)
+  ``lam_j = psi_j * LAMBDA_SCALE * (LAMBDA_TC / Tc)^2 * (T_h^2 / (2 M_jj))^2`` [1/(N m)^2], with
+  ``T_h = N Tc`` and ``M_jj`` the diagonal of M(q) at the run's start configuration (else the
+  middle of the ranges): at Tc = LAMBDA_TC = 5 ms a torque increment on joint j weighs as much as
+  the position error it makes within the horizon (``T_h^2 / (2 M_jj)`` rad per N m), times
+  LAMBDA_SCALE. ``(LAMBDA_TC / Tc)^2`` keeps that balance the same in time at any Tc: the output
+  term sums the error over N = T_h / Tc samples (a factor 1 / Tc), and the same torque rate makes
+  increments proportional to Tc (a factor 1 / Tc once more in the optimum's increment). Without it,
+  at Tc = 1 ms (N = 90) MPC-NPLn and MPC-NPLa diverge on the Gen3 (joints 1 and 3 have nearly
+  aligned axes; while they turn at 1.5 rad/s their relative mode is open-loop unstable at about
+  25 1/s); with 1 / Tc alone they still diverge there, from 1 / Tc^2 on they track within 10 mrad.
+  (For the EDDM the rule gives other weights than the paper's 1e-4 and 1e-3; the paper's stay its
+  defaults.)
 - CTC-PID and CTC-PID2dof on an arm other than the EDDM: a triple pole per joint, as fast as the
   sampling and the joint's torque limit allow (:func:`ctc_tuning`). Every joint starts at the
   sampling bound ``ALPHA_TC / ((1 + d) Tc)`` (d the loop's delay in samples); while some joint's
@@ -61,6 +68,8 @@ PSI = 10.0  # [1/rad^2]
 """Output weight of every joint of an arm other than the EDDM (the paper's value)."""
 LAMBDA_SCALE = 0.1
 """Move weight relative to the position error a torque increment makes within the horizon."""
+LAMBDA_TC = 0.005  # [s]
+"""Sampling period at which the move weight is LAMBDA_SCALE times that error; lam scales with (LAMBDA_TC / Tc)^2 [s]."""
 V_SMOOTHING = 0.5
 """First-order smoothing of v(k) on an arm other than the EDDM (the paper's v(k), smoothing 0, stays the
 EDDM default). Without it the Menagerie Gen3, whose model has no armature, oscillates into
@@ -105,7 +114,8 @@ def mpc_weights(
     th = N * Tc
     gain = th * th / (2.0 * np.diag(M))  # [rad / (N m)]
     psi = tuple(PSI for _ in range(robot.n))
-    lam = tuple(float(PSI * LAMBDA_SCALE * g * g) for g in gain)
+    scale = PSI * LAMBDA_SCALE * (LAMBDA_TC / Tc) ** 2
+    lam = tuple(float(scale * g * g) for g in gain)
     return psi, lam
 
 

@@ -152,3 +152,13 @@ def test_step_reference_keeps_the_floor(menagerie):
     tuning, _ = _tuning("menagerie:universal_robots_ur5e", 0.005, ref="step")
     assert tuning.alpha == (D.ALPHA,) * 6 and set(tuning.bound) == {"floor"}
 
+
+def test_move_weight_scales_with_one_over_tc(menagerie):
+    """lam is the 5 ms rule times (0.005 / Tc)^2 at the same horizon in seconds; psi does not change."""
+    from models.robots import load_robot
+
+    model = load_robot("menagerie:kinova_gen3").controller_model()
+    psi5, lam5 = D.mpc_weights(model, 0.005, 18)
+    psi1, lam1 = D.mpc_weights(model, 0.001, 90)
+    assert psi1 == psi5
+    np.testing.assert_allclose(np.array(lam1), 25.0 * np.array(lam5), rtol=1e-12)
