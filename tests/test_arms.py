@@ -302,3 +302,61 @@ def test_bad_payload_is_refused(tmp_path):
     for bad in ((0.0, (0, 0, 0)), (1.0, (0, 0)), (1.0, (0, 0, np.nan)), "heavy"):
         with pytest.raises(ConfigError, match=r"^payload: "):
             arm.plant_model(payload=bad)
+
+
+# -- the README's arm examples and the shipped arm grids ----------------------------------------
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _readme_arm_runs() -> list[str]:
+    """The `python -m bench run` lines of the README's "Any rigid arm" command block."""
+    section = (ROOT / "README.md").read_text().split("## Any rigid arm", 1)[1].split("\n## ", 1)[0]
+    block = section.split("```bash", 1)[1].split("```", 1)[0]
+    return [line.split("  #")[0].strip() for line in block.splitlines() if line.startswith("python -m bench run ")]
+
+
+@needs_menagerie
+@needs_pinocchio
+@pytest.mark.parametrize("command", _readme_arm_runs())
+def test_readme_arm_examples_are_ok(command, capsys, monkeypatch):
+    """Every `bench run` example of the README's "Any rigid arm" section exits 0 with status ok (as the README says)."""
+    import json
+    import shlex
+
+    from bench.cli import main
+
+    monkeypatch.chdir(ROOT)  # the examples' relative paths (mjcf:models/...)
+    argv = shlex.split(command)[3:]
+    assert main([*argv, "--json"] if "--json" not in argv else argv) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["status"] == "ok", doc["reason"]
+
+
+GRID_CUTS = {
+    "arms.toml": ("ctc-pid", "ctc-pid2dof"),
+    "arms_1ms.toml": ("mpc-npln", "mpc-npla", "ctc-pid2dof"),
+}
+"""The cut of each shipped arm grid that the test suite runs: at 5 ms the CTC rows of all seven arms (42 of 105 runs,
+the controllers whose defaults were not ok before, about 10 s), at 1 ms the Gen3's MPC-NPLn, MPC-NPLa and
+CTC-PID2dof rows (9 of 105, the rows that failed or were unstable before). The full grids: README, "Any rigid arm"."""
+
+
+@needs_menagerie
+@needs_pinocchio
+@pytest.mark.parametrize("grid", list(GRID_CUTS))
+def test_shipped_arm_grids_are_ok_with_margin(grid):
+    """Each run of the cut of a shipped arm grid is ok, and no unstable criterion is within a factor 2 of its bound, so
+    that a change of rounding (another CPU, BLAS kernel or numba target) cannot flip it."""
+    from bench.grid import load_grid
+    from bench.margins import CRITERIA, status_margins
+    from bench.runner import run
+
+    _, specs = load_grid(ROOT / "grids" / grid)
+    algos = GRID_CUTS[grid]
+    cut = [s for s in specs if s.algo in algos and (grid == "arms.toml" or "kinova_gen3" in s.scenario.robot)]
+    assert len(cut) == (42 if grid == "arms.toml" else 9)
+    for spec in cut:
+        result = run(spec)
+        assert result.status == "ok", (spec.label(), result.reason)
+        margins = status_margins(result)
+        assert all(margins[c] <= 0.5 for c in CRITERIA), (spec.label(), margins)
