@@ -11,8 +11,9 @@
   term sums the error over N = T_h / Tc samples (a factor 1 / Tc), and the same torque rate makes
   increments proportional to Tc (a factor 1 / Tc once more in the optimum's increment). Without it,
   at Tc = 1 ms (N = 90) MPC-NPLn and MPC-NPLa diverge on the Gen3 (joints 1 and 3 have nearly
-  aligned axes; while they turn at 1.5 rad/s their relative mode is open-loop unstable at about
-  25 1/s); with 1 / Tc alone they still diverge there, from 1 / Tc^2 on they track within 10 mrad.
+  aligned axes; while they turn at 1.5 rad/s, their relative velocity grows sevenfold within the
+  90 ms horizon under a held torque); with 1 / Tc alone they still diverge, and on the Gen3 they diverge up to 15 times the
+  5 ms weight and track from 25 times (1 / Tc^2) on.
   (For the EDDM the rule gives other weights than the paper's 1e-4 and 1e-3; the paper's stay its
   defaults.)
 - CTC-PID and CTC-PID2dof on an arm other than the EDDM: a triple pole per joint, as fast as the

@@ -1,4 +1,4 @@
-"""Tests of the default tuning of arms other than the EDDM: CTC poles per joint, MPC weights, the EDDM untouched."""
+"""Tests of the default tuning of arms other than the EDDM: CTC poles per joint, MPC weights, the EDDM's stay."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 
 from bench.runner import RunSpec, run
 from bench.scenarios import Scenario
-from controllers import defaults as D
+from controllers import defaults as D  # noqa: N812 - as in controllers/paper_entries.py
 from controllers.base import Reference
 from controllers.ctc import CtcPid, CtcPidConfig
 from models.robot import RobotModel
@@ -45,7 +45,7 @@ def test_sampling_bound_keeps_the_sampled_loop_stable_with_margin(delay):
 
 
 class _UnitInertia(RobotModel):
-    """n decoupled unit inertias without gravity or friction: CTC-PID's u is then its commanded acceleration."""
+    """n decoupled unit inertias, no gravity or friction: CTC-PID's u is then its commanded acceleration."""
 
     def __init__(self, n: int) -> None:
         self.name, self.n, self.joint_names = "unit", n, tuple(f"j{i}" for i in range(n))
@@ -64,7 +64,7 @@ class _UnitInertia(RobotModel):
 
 
 def test_ideal_loop_is_the_ctc_law_on_an_exact_model():
-    """ideal_ctc_accelerations gives, per candidate pole, the torques of CtcPid itself on unit inertias held over Tc."""
+    """ideal_ctc_accelerations gives, per candidate pole, CtcPid's own torques on unit inertias held over Tc."""
     Tc, n, K = 0.005, 2, 160
     sc = Scenario(robot="eddm", t_end=K * Tc, t_changes=(0.1,), levels=((0.0, 0.0), (0.3, -0.2)), dist="Cf")
     q_r, qd_r, qdd_r = sc.reference(np.arange(K) * Tc)
@@ -75,7 +75,8 @@ def test_ideal_loop_is_the_ctc_law_on_an_exact_model():
         ctrl.reset(np.zeros(2 * n))
         q, qd = q_r[0].copy(), np.zeros(n)
         for k in range(K):
-            u = ctrl.step(np.concatenate([q, qd]), Reference(q_r[k : k + 1], qd_r[k : k + 1], qdd_r[k : k + 1])).u
+            ref = Reference(q_r[k : k + 1], qd_r[k : k + 1], qdd_r[k : k + 1])
+            u = ctrl.step(np.concatenate([q, qd]), ref).u
             np.testing.assert_allclose(V[k, :, c], u, rtol=1e-12, atol=1e-9)
             q, qd = q + Tc * qd + 0.5 * Tc * Tc * u, qd + Tc * u
 
@@ -94,8 +95,8 @@ def _tuning(robot: str, Tc: float, algo: str = "ctc-pid", **scenario) -> tuple[D
 @pytest.mark.parametrize("Tc", [0.005, 0.001])
 @pytest.mark.parametrize("arm", [f"menagerie:{a}" for a in ARMS] + [f"mjcf:{LIGHT_WRIST}"])
 def test_every_joint_keeps_its_torque_demand_within_its_share(menagerie, arm, Tc):
-    """Each joint's pole lies between the floor and the sampling bound, its predicted demand within TORQUE_SHARE of its
-    limit (or the pole is at the floor), and the run's resolved config uses exactly these poles."""
+    """Each joint's pole lies between the floor and the sampling bound, its predicted demand within TORQUE_SHARE of
+    its limit (or the pole is at the floor), and the run's resolved config uses exactly these poles."""
     tuning, spec = _tuning(arm, Tc)
     alpha, demand, u_max = (np.array(v) for v in (tuning.alpha, tuning.demand, tuning.u_max))
     assert np.all(alpha >= D.ALPHA - 1e-9) and np.all(alpha * Tc <= D.ALPHA_TC + 1e-12)
@@ -107,20 +108,20 @@ def test_every_joint_keeps_its_torque_demand_within_its_share(menagerie, arm, Tc
 
 @pytest.mark.parametrize("arm", [a for a in ARMS if a != "ufactory_xarm7"])
 def test_ideal_loop_predicts_the_peak_torque_of_the_mujoco_run(menagerie, arm):
-    """On a frictionless shipped arm the demand of the ideal sampled loop is the MuJoCo run's peak torque within 1 % of
-    each limit (the model is exact but for MuJoCo's integration and the arm's small deviations from its reference)."""
+    """On a frictionless shipped arm the demand of the ideal sampled loop is the MuJoCo run's peak torque within 1 %
+    of each limit (the model is exact but for MuJoCo's integration and the arm's deviations from its reference)."""
     tuning, spec = _tuning(f"menagerie:{arm}", 0.005)
     result = run(spec)
     assert result.status == "ok", result.reason
     measured = np.abs(result.u).max(axis=0)
     margin = D.FRICTION_MARGIN * np.asarray(spec.scenario.robot_obj.controller_model().fc_pos)
-    np.testing.assert_allclose(measured, np.array(tuning.demand) - margin, atol=0.01 * np.max(tuning.u_max), rtol=0)
-    assert np.all(np.abs(measured - (np.array(tuning.demand) - margin)) <= 0.01 * np.array(tuning.u_max))
+    predicted = np.array(tuning.demand) - margin
+    assert np.all(np.abs(measured - predicted) <= 0.01 * np.array(tuning.u_max)), (measured, predicted)
 
 
 def test_new_arm_tracks_within_10_mrad_where_the_uniform_pole_did_not(menagerie):
-    """The light-wrist arm: the per-joint poles track within 10 mrad on every joint; the former 20 rad/s on every joint
-    exceeds 10 mrad at the wrist, as the predicted friction error says (0.27 (M^-1 fc)_j / alpha_j^2)."""
+    """The light-wrist arm: the per-joint poles track within 10 mrad on every joint; the former 20 rad/s on every
+    joint exceeds 10 mrad at the wrist, as the predicted friction error says (0.27 (M^-1 fc)_j / alpha_j^2)."""
     robot = f"mjcf:{LIGHT_WRIST}"
     tuning, spec = _tuning(robot, 0.005)
     new = run(spec)
@@ -130,7 +131,8 @@ def test_new_arm_tracks_within_10_mrad_where_the_uniform_pole_did_not(menagerie)
     assert max(old.metrics["max_abs_error"]) > 0.010
     predicted = np.array(tuning.friction_error)
     measured = np.array(new.metrics["max_abs_error"])
-    assert np.all(measured[3:] < 1.5 * predicted[3:]) and np.all(measured[3:] > 0.5 * predicted[3:])  # the wrist
+    wrist = slice(3, 6)
+    assert np.all(measured[wrist] < 1.5 * predicted[wrist]) and np.all(measured[wrist] > 0.5 * predicted[wrist])
 
 
 def test_eddm_keeps_the_papers_poles():
@@ -143,12 +145,13 @@ def test_eddm_keeps_the_papers_poles():
 
 def test_user_alpha_wins_over_the_rule(menagerie):
     """An alpha given by the user is kept as given on an arm."""
-    spec = RunSpec.make("ctc-pid", Scenario(robot="menagerie:universal_robots_ur5e", dist="nominal"), alpha=(11.0,) * 6)
+    sc = Scenario(robot="menagerie:universal_robots_ur5e", dist="nominal")
+    spec = RunSpec.make("ctc-pid", sc, alpha=(11.0,) * 6)
     assert spec.resolved()["controller"]["alpha"] == [11.0] * 6
 
 
 def test_step_reference_keeps_the_floor(menagerie):
-    """With steps the PID sees a whole move as error at once: no joint can go above the floor within its share."""
+    """With steps the PID sees a whole move as error at once: no joint goes above the floor within its share."""
     tuning, _ = _tuning("menagerie:universal_robots_ur5e", 0.005, ref="step")
     assert tuning.alpha == (D.ALPHA,) * 6 and set(tuning.bound) == {"floor"}
 

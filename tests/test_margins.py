@@ -1,4 +1,4 @@
-"""Tests of the status margins: each unstable criterion as metric / bound, and the comparison of margin files."""
+"""Tests of the status margins: each unstable criterion as metric / bound, and comparing margin files."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ from bench.scenarios import Scenario
 
 
 def _short(**options) -> RunSpec:
-    sc = Scenario(robot="eddm", dist="Cf+Zu", t_end=1.2, t_changes=(0.05,), levels=((0, 0), (0.3, 0.4)), zu_time=0.3)
+    levels = ((0, 0), (0.3, 0.4))
+    sc = Scenario(robot="eddm", dist="Cf+Zu", t_end=1.2, t_changes=(0.05,), levels=levels, zu_time=0.3)
     return RunSpec.make("ctc-pid", sc, **options)
 
 
@@ -27,11 +28,11 @@ def test_margins_agree_with_the_status():
 
 
 def test_compare_lists_flips_and_spread():
-    """Two margin files of the same runs: a status that differs is a flip, the ISE spread is relative to the first."""
+    """Two margin files of the same runs: a differing status is a flip, the ISE spread is relative to the first."""
     a = [{"run_id": "r1", "label": "one", "status": "ok", "ise": 1.0, **dict.fromkeys(CRITERIA, 0.2)},
          {"run_id": "r2", "label": "two", "status": "ok", "ise": 2.0, **dict.fromkeys(CRITERIA, 0.9)}]
     b = [dict(a[0], ise=1.0 + 1e-9), dict(a[1], status="unstable", settle_error=1.1)]
     lines, flips = compare({"a": a, "b": b})
     assert flips == 1 and any(line.startswith("  FLIP two") for line in lines)
-    assert "1.00e-09" in lines[-4] or any("1.00e-09" in line for line in lines)
+    assert any("spread: 1.00e-09" in line for line in lines)
     assert math.isinf(closest(dict(a[0], overshoot=math.nan))[0])
