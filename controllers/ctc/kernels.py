@@ -178,6 +178,23 @@ def prefilter(W, n, r, f, rd, rdd):  # noqa: ANN001, ANN201
         rdd[j] = -d * inv_t if ff else 0.0
 
 
+def prefiltered(t_f: float, Tc: float, r: np.ndarray, feedforward: bool = True):  # noqa: ANN201
+    """The prefilter over a whole reference ``r`` (K, n) from rest at ``r[0]``: ``(r_f, rd_f, rdd_f)`` (K, n)
+    each, sample by sample as CTC-PID2dof sees it (:func:`prefilter`)."""
+    r = np.ascontiguousarray(r, dtype=float)
+    K, n = r.shape
+    lay = Layout(n)
+    W = np.zeros(lay.size)
+    W[lay.scalars + S_POLE] = math.exp(-Tc / t_f)
+    W[lay.scalars + S_INV_TF] = 1.0 / t_f
+    W[lay.scalars + S_FEEDFORWARD] = float(feedforward)
+    W[lay.block(FILTER)] = r[0]
+    f, rd, rdd = np.empty((K, n)), np.empty((K, n)), np.empty((K, n))
+    for k in range(K):
+        prefilter(W, n, r[k], f[k], rd[k], rdd[k])
+    return f, rd, rdd
+
+
 @njit(nogil=False)
 def ctc2dof_step(P, W, x, q):  # noqa: ANN001, ANN201
     """CTC-PID2dof: the prefilter on the position reference's row 0, then :func:`law` on its output."""
