@@ -130,17 +130,3 @@ class RobotModel(ABC):
                 f"{field}: must be a finite state [q; qd] of shape ({2 * self.n},) for {self.name}, got {x!r}"
             )
         return arr
-
-
-def as_robot(robot: object) -> RobotModel:
-    """A RobotModel from ``robot``: itself, the EDDM's analytic model for None or a LumpedParams."""
-    if isinstance(robot, RobotModel):
-        return robot
-    from models.eddm.analytic import EddmAnalytic
-    from models.eddm.params import NOMINAL, LumpedParams
-
-    if robot is None:
-        return EddmAnalytic(NOMINAL)
-    if isinstance(robot, LumpedParams):
-        return EddmAnalytic(robot)
-    raise ConfigError(f"robot: must be a models.robot.RobotModel (or LumpedParams for the EDDM), got {type(robot).__name__}")

@@ -145,7 +145,8 @@ x = np.array([0.0, 0.0, 0.1, 0.0])
 for cls in (CtcPid, CtcPid2dof):
     ctrl = cls()
     assert ctrl.kernel == "compiled"
-    assert fast_ctc.ctc_step.signatures and fast_ctc.ctc2dof_step.signatures, "not loaded by the constructor"
+    kernel = fast_ctc.ctc2dof_step if cls is CtcPid2dof else fast_ctc.ctc_step
+    assert kernel.signatures, "not loaded by the constructor"
     ctrl.reset(x)
     times = []
     for _ in range(200):

@@ -28,8 +28,9 @@ from controllers.base import Diagnostics, Reference, StepResult
 from controllers.ctc import kernels as kc
 from controllers.ctc.config import CtcPid2dofConfig, CtcPidConfig, triple_pole_gains
 from models.errors import ConfigError
-from models.fast import recorder, resolve_kernel, warm_up
-from models.robot import RobotModel, as_robot
+from models.fast import recorder, resolve_kernel, warm
+from models.eddm.analytic import as_robot
+from models.robot import RobotModel
 from models.validation import per_joint
 
 _diagnostics = recorder(Diagnostics)
@@ -84,12 +85,23 @@ class _CtcPidLaw:
         self._P = robot.kernel_constants()
         """The model's kernel constants (the EDDM's, a chain's), or None: terms from the RobotModel."""
         python = self.kernel == "python"
-        if self.kernel == "compiled":
-            warm_up(("controllers.ctc.kernels",))  # compile or load now (once per process), not in a step
         step = kc.ctc2dof_step if self.two_dof else kc.ctc_step
         self._kernel = getattr(step, "py_func", step) if python else step
         self._law = getattr(kc.law, "py_func", kc.law) if python else kc.law
+        if self.kernel == "compiled":  # compile or load now (once per process and kind), not in a step
+            kind = "generic" if self._P is None else ("eddm" if self._P.ndim == 1 else "chain")
+            warm(f"controllers.ctc.kernels ({kind}{' 2dof' if self.two_dof else ''})", lambda: self._warm_up(n))
         self._active: dict[int, tuple[str, ...]] = {0: ()}
+
+    def _warm_up(self, n: int) -> None:
+        """One call of this controller's kernel on a copy of its workspace (the types of a real step)."""
+        W, x, Q = self._W.copy(), np.zeros(2 * n), np.zeros((1, n))
+        if self._P is None:
+            kc.law(W, n, x, Q[0], Q[0], Q[0], np.eye(n), np.zeros(n))
+        elif self.two_dof:
+            self._kernel(self._P, W, x, Q)
+        else:
+            self._kernel(self._P, W, x, Q, Q, Q)
 
     @property
     def integral(self) -> tuple[float, ...]:

@@ -25,7 +25,8 @@ from controllers.mpc.problem import MpcProblem, SampleProblem
 from models.eddm.params import LumpedParams
 from models.errors import ConfigError, EddmError
 from models.fast import kernel_model, resolve_kernel, warm, warm_up
-from models.robot import RobotModel, as_robot
+from models.eddm.analytic import as_robot
+from models.robot import RobotModel
 
 
 class MpcController:

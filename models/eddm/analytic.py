@@ -24,6 +24,7 @@ from models.robot import RobotModel, coulomb
 
 __all__ = [
     "EddmAnalytic",
+    "as_robot",
     "bias",
     "coriolis_matrix",
     "coulomb_friction",
@@ -148,3 +149,14 @@ class EddmAnalytic(RobotModel):
 
         x = np.asarray(x, dtype=float)
         return simulate_euler(self.kernel_constants(), float(Tp), x, float(u[0]), float(u[1]), int(n_substeps))
+
+
+def as_robot(robot: object) -> RobotModel:
+    """A RobotModel from ``robot``: itself, or the EDDM's analytic model for None or a LumpedParams."""
+    if isinstance(robot, RobotModel):
+        return robot
+    if robot is None:
+        return EddmAnalytic(NOMINAL)
+    if isinstance(robot, LumpedParams):
+        return EddmAnalytic(robot)
+    raise ConfigError(f"robot: must be a models.robot.RobotModel (or LumpedParams for the EDDM), got {type(robot).__name__}")

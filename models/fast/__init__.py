@@ -190,7 +190,7 @@ def kernel_model(robot: Any, Tc: float, who: str = "the MPC") -> KernelModel:
         )
     if not (math.isfinite(Tc) and Tc > 0.0):
         raise ConfigError(f"Tc: must be a finite number > 0 [s], got {Tc!r}")
-    return KernelModel(P, ("eddm",) if P.ndim == 1 else ("chain",))
+    return KernelModel(P, ("eddm",) if P.ndim == 1 else ("chain", "chain_derivatives"))
 
 
 _NULL_CLOCK: Any = None

@@ -456,6 +456,3 @@ def warm_up() -> None:
     free_trajectory(K, 1, 0.001, x, u, v, 2, np.empty((2, 1)))
     rollout(K, 1, 0.001, x, np.zeros((2, 1)), v, np.empty((2, 2)))
     accelerations(K, 1, x[:1], x[1:], u, np.empty(1))
-    from models.fast import chain_derivatives
-
-    chain_derivatives.warm_up()
