@@ -64,25 +64,31 @@ def merit(psi, lam, ymax, ymin, has_max, has_min, rho, n, Yref, Y, z, r):  # noq
 
 
 @njit
-def hessian(M, psi, lam, G):  # noqa: ANN001, ANN201
-    """``G = M' Psi M + Lam`` (nv, nv) of (24) for M (nN, nv).
+def hessian(M, n, psi, lam, G):  # noqa: ANN001, ANN201
+    """``G = M' Psi M + Lam`` (nv, nv) of (24) for M (nN, nv), n joints: the dynamic matrix (21) or the
+    sensitivity of MPC-NO's prediction, both block lower triangular (output block p depends on no
+    move after p).
 
-    Each entry is summed over the rows i in order from 0.0, ``G[a, c] += M[i, a] (M[i, c] psi_i)``,
-    with the rows as the outer loop (the inner loop updates independent entries: it vectorises).
+    G is symmetric: its lower triangle, each entry summed over the rows in order from 0.0,
+    ``G[a, c] += M[i, a] (M[i, c] psi_i)`` (from column a's first block on: the rows above are exact
+    zeros), then mirrored; the rows are the outer loop, so that the inner loop updates independent
+    entries (it vectorises) instead of one running sum per entry.
     """
     nN, nv = M.shape
     for a in range(nv):
-        for c in range(nv):
+        for c in range(a + 1):
             G[a, c] = 0.0
     for i in range(nN):
         p = psi[i]
         Mi = M[i]
-        for a in range(nv):
+        for a in range(min(nv, n * (i // n + 1))):
             ma = Mi[a]
             Ga = G[a]
-            for c in range(nv):
+            for c in range(a + 1):
                 Ga[c] += ma * (Mi[c] * p)
     for a in range(nv):
+        for c in range(a):
+            G[c, a] = G[a, c]
         G[a, a] += lam[a]
 
 

@@ -411,7 +411,7 @@ def no_run(P, T, F, I, resumed):  # noqa: ANN001, ANN201
                     s += J[i, c] * z[c]
                 Ylin[i] = Y[i] - s
                 r[i] = Yref[i] - Ylin[i]
-            hessian(J, psi, field(F, I, F_LAM), Gm)
+            hessian(J, n, psi, field(F, I, F_LAM), Gm)
             gradient(J, psi, r, bvec)
             iters = I[I_ITERS]
             code = solve_qp(F, I, Gm, bvec, J, Ylin, False)
@@ -477,7 +477,13 @@ def no_step(P, T, F, I):  # noqa: ANN001, ANN201
             ee += x[c] * x[c]
         model_val += scal[SCAL_RHO] * (se + ee)
     decrease = phi - model_val
-    outputs(P, T, F, I, zq, Yt)
+    # The full step's prediction: with its sensitivity unless the step is small (then the SQP stops
+    # whether or not it is accepted, and nothing needs J): an accepted step, the common case, then
+    # costs one rollout instead of two. J is only read again after the next outputs_sens.
+    if small:
+        outputs(P, T, F, I, zq, Yt)
+    else:
+        outputs_sens(P, T, F, I, zq, Yt, J)
     phit = _merit(F, I, Yt, zq, r)
     if phit <= phi - 1e-4 * decrease:
         for c in range(nv):
@@ -488,7 +494,6 @@ def no_step(P, T, F, I):  # noqa: ANN001, ANN201
         if small:
             I[I_STATUS] = ST_OK
             return ST_OK
-        outputs_sens(P, T, F, I, z, Y, J)
         return CONTINUE
     if small:  # at a stationary point up to round-off
         I[I_STATUS] = ST_OK

@@ -55,6 +55,7 @@ from controllers.mpc.workspace import (
     SCAL_SMOOTH,
     field,
 )  # fmt: skip
+from controllers.mpc.cost import hessian
 from models.fast import njit
 from models.fast.linalg import chol_solve_vec, cholesky
 from models.fast.model import f_into, free_into, jacobians_into, predict_into, sens_into
@@ -241,23 +242,7 @@ def condense(flat, n, N, Nu, psi, lam, k1, M, G, MtPsi, K1, Lc):  # noqa: ANN001
     for c in range(nv):
         for r in range(nN):
             MtPsi[c, r] = M[r, c] * psi[r]
-    # G is symmetric: its lower triangle, each entry summed over the rows r in order (from column a's
-    # first block on: the rows above are exact zeros), mirrored; the rows are the outer loop.
-    for a in range(nv):
-        for b in range(a + 1):
-            G[a, b] = 0.0
-    for r in range(nN):
-        pr = psi[r]
-        Mr = M[r]
-        for a in range(min(nv, n * (r // n + 1))):
-            ma = Mr[a]
-            Ga = G[a]
-            for b in range(a + 1):
-                Ga[b] += ma * (Mr[b] * pr)
-    for a in range(nv):
-        for b in range(a):
-            G[b, a] = G[a, b]
-        G[a, a] += lam[a]
+    hessian(M, n, psi, lam, G)
     if k1:
         if not cholesky(G, nv, Lc):
             for r in range(n):
