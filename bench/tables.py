@@ -98,7 +98,9 @@ def peer_records(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             {
                 "peer": r["algo"], "ours": ref_algo, "ref": r["ref"], "dist": r["dist"], "Nu": int(r["Nu"]),
                 "ise": ise, "ise_ours": ise_ours, "rel": rel, "status": r["status"],
-                "within": (abs(rel) <= PEER_TOLERANCE[ref_algo]) if not math.isnan(rel) else None,
+                "within": (abs(rel) <= PEER_TOLERANCE[ref_algo])
+                if not (math.isnan(rel) or "same_task" in known[r["algo"]].capabilities)
+                else None,
                 "median_us": float(r["compute_us_median"]),
                 "median_us_ours": float(mine["compute_us_median"]) if mine else math.nan,
             }
@@ -114,7 +116,8 @@ def format_peers_markdown(records: list[dict[str, Any]]) -> str:
         "## Peers beside ours",
         "",
         "Converged peers (casadi-ipopt, casadi-sqp, do-mpc) against our MPC-NO, within 0.1 %; the real-time "
-        "iteration casadi-rti against our MPC-NPLn, within 1 %.",
+        "iteration casadi-rti against our MPC-NPLn, within 1 %. Same-task peers (Crocoddyl, mim-solvers) pose "
+        "another problem for the same task: no agreement is expected of them (-).",
         "",
         "| ref | dist | Nu | peer | ISE peer | ISE ours | ours | rel. diff | within | median µs peer | median µs ours |",
         "|---|---|---:|---|---:|---:|---|---:|:-:|---:|---:|",

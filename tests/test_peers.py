@@ -330,7 +330,7 @@ def test_jit_gives_the_same_answer():
 # -- registry --------------------------------------------------------------------------------------
 def test_entries_name_the_four_peers():
     """entries() gives casadi-ipopt, casadi-sqp, casadi-rti and do-mpc with their config classes."""
-    got = {e.name: e for e in entries()}
+    got = {e.name: e for e in entries() if e.name in PEERS}  # the Crocoddyl peers: tests/test_croc_peers.py
     assert set(got) == {"casadi-ipopt", "casadi-sqp", "casadi-rti", "do-mpc"} == set(PEERS)
     for e in got.values():
         assert e.factory.config_cls is e.config_cls
@@ -362,7 +362,7 @@ def test_defaults_are_those_of_our_mpc(ref, delay, extra, Tc):
 def test_missing_casadi_gives_the_install_hint(monkeypatch):
     """Without CasADi the entries still exist; building one is a ConfigError with the install hint."""
     monkeypatch.setitem(sys.modules, "casadi", None)
-    for e in entries():
+    for e in (e for e in entries() if e.name in PEERS):
         with pytest.raises(ConfigError, match=r'pip install -e "\.\[peers\]"'):
             e.factory(e.config_cls(), TC, EddmAnalytic())
     assert 'pip install -e ".[peers]"' == INSTALL_HINT

@@ -6,9 +6,14 @@ and to compare speed. Registered as ``casadi-ipopt``, ``casadi-sqp``, ``casadi-r
 without them the entries still exist and their factories raise a ConfigError with the install
 hint, so the registry never breaks.
 
+The Crocoddyl and mim-solvers peers ``crocoddyl-fddp``, ``crocoddyl-boxfddp``, ``mim-sqp`` and
+``mim-csqp`` (:mod:`controllers.peers.crocoddyl_mpc`, ``pip install -e ".[croc]"``) solve the same
+task as our MPCs, not problem (7); their entries come from the same :func:`entries`.
+
 Modules: ``casadi_model`` (the Euler model (3) as a CasADi function, for the EDDM and any
 Pinocchio model), ``problem`` (common options, problem (7), the MPC bookkeeping),
-``casadi_mpc`` (the four controllers), ``lockstep`` (the comparison with a reference controller).
+``casadi_mpc`` (the four controllers), ``lockstep`` (the comparison with a reference controller),
+``crocoddyl_mpc`` (the same-task peers and the one import point of crocoddyl and mim_solvers).
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from controllers.peers.casadi_mpc import (
     RtiConfig,
     SqpConfig,
 )
+from controllers.peers.crocoddyl_mpc import CROC_PEERS, SAME_TASK
 from controllers.peers.problem import PeerConfig
 
 __all__ = [
@@ -109,7 +115,7 @@ def defaults(ctx: Any, options: dict[str, Any]) -> dict[str, Any]:
 
 
 def entries() -> list[Any]:
-    """The registry entries of the four peers (``controllers.registry.Entry``).
+    """The registry entries of the peers (``controllers.registry.Entry``), CasADi's and Crocoddyl's.
 
     Never raises for missing optional packages: CasADi and do-mpc are imported when a peer is
     built, and a missing one is a ConfigError naming ``pip install -e ".[peers]"``.
@@ -118,7 +124,11 @@ def entries() -> list[Any]:
 
     caps = frozenset({PREDICTIVE, DELAY_MODEL, INTERNAL_REFERENCE, "peer", "mpc"})
     extra = {"delay_aware": (bool,)}
+    same_task = caps | {SAME_TASK}
     return [
         Entry(name, cls, cls.config_cls, defaults, caps, extra, description)
         for name, (cls, description) in PEERS.items()
+    ] + [
+        Entry(name, cls, cls.config_cls, defaults, same_task, extra, description)
+        for name, (cls, description) in CROC_PEERS.items()
     ]
