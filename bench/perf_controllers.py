@@ -303,8 +303,17 @@ PEERS: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("casadi-rti gn", "casadi-rti", {}),
     ("casadi-rti gn jit", "casadi-rti", {"jit": True}),
     ("do-mpc", "do-mpc", {}),
+    ("crocoddyl-fddp", "crocoddyl-fddp", {}),
+    ("crocoddyl-fddp converged", "crocoddyl-fddp", {"max_iter": 100}),
+    ("crocoddyl-boxfddp", "crocoddyl-boxfddp", {}),
+    ("crocoddyl-boxfddp converged", "crocoddyl-boxfddp", {"max_iter": 100}),
+    ("mim-sqp", "mim-sqp", {}),
+    ("mim-csqp", "mim-csqp", {}),
+    ("mim-csqp converged", "mim-csqp", {"max_iter": 100}),
 )
-"""The peers (Gauss-Newton Hessians are casadi-sqp's default; casadi-rti is Gauss-Newton by construction)."""
+"""The peers (Gauss-Newton Hessians are casadi-sqp's default; casadi-rti is Gauss-Newton by construction).
+The Crocoddyl and mim-solvers peers (the 'croc' extra) run one iteration per sample unless labelled
+'converged' (up to 100 iterations, to their stopping rule)."""
 REFS = ("cubic", "step")
 
 
@@ -326,6 +335,14 @@ def peer_cases(only: str | None = None) -> list[tuple[str, str, dict[str, Any]]]
 
 def _peer_ready(algo: str, options: dict[str, Any]) -> str | None:
     """None when the case can run here, else why not (a missing extra, no C compiler for JIT)."""
+    if algo.startswith(("crocoddyl", "mim")):
+        from controllers.peers.crocoddyl_mpc import import_mim_solvers
+
+        try:
+            import_mim_solvers()
+        except ConfigError as exc:
+            return str(exc)
+        return None
     if not algo.startswith(("casadi", "do-mpc")):
         return None
     try:
@@ -498,6 +515,7 @@ def targets(rows: list[dict], ref: str = "cubic") -> list[dict]:
 
     add("MPC-NO <= 1/3 of casadi-sqp (Gauss-Newton, JIT)", no, "casadi-sqp gn jit", "fraction", 1.0 / 3.0)
     add("MPC-NO >= 20x faster than casadi-ipopt", no, "casadi-ipopt", "speedup", 20.0)
+    add("MPC-NO >= 3x faster than Crocoddyl FDDP (one iteration)", no, "crocoddyl-fddp", "speedup", 3.0)
     add(
         "MPC-NPLn (fastest backend) <= 1/3 of casadi-rti (Gauss-Newton, JIT)",
         npln,
