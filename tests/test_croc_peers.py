@@ -231,6 +231,49 @@ def test_box_peers_keep_the_plan_within_the_torque_limits():
 
 
 @needs_croc
+def test_joint_order_is_mapped_by_name(menagerie):
+    """A model whose q lists the joints in another order gives the same torques, permuted."""
+    from models.pinocchio_model import PinocchioModel
+
+    path = menagerie / "franka_emika_panda" / "panda_nohand.xml"
+    names = [f"joint{i}" for i in range(1, 8)]
+    u_max = [87.0] * 4 + [12.0] * 3
+    order = [6, 0, 5, 1, 4, 2, 3]
+    a = PinocchioModel(path, names, u_max)
+    b = PinocchioModel(path, [names[i] for i in order], [u_max[i] for i in order])
+    cfg = {"N": 8, "psi": (10.0,), "lam": (1e-4,)}
+    ca = cm.CrocoddylBoxFddp(cm.CrocConfig(**cfg), 0.001, a)
+    cb = cm.CrocoddylBoxFddp(cm.CrocConfig(**cfg), 0.001, b)
+    q0 = np.array([0.0, 0.3, 0.0, -1.5, 0.0, 1.8, 0.0])
+    x = np.concatenate([q0, np.full(7, 0.1)])
+    for c, idx in ((ca, list(range(7))), (cb, order)):
+        c.reset(x[np.r_[idx, np.add(idx, 7)]])
+    for _ in range(3):
+        ra = ca.step(x, _ref(q0 + 0.1, 8))
+        rb = cb.step(x[np.r_[order, np.add(order, 7)]], _ref((q0 + 0.1)[order], 8))
+        np.testing.assert_allclose(rb.u, ra.u[order], rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(rb.diagnostics.predicted, ra.diagnostics.predicted[:, order], atol=1e-12)
+        x = x + 0.001
+
+
+@needs_croc
+@pytest.mark.parametrize("name", NAMES)
+def test_delay_and_step_reference_on_the_eddm(name):
+    """A delay of one sample and a step (internal reference): every peer's run is ok, predictions (N, n)."""
+    from bench.runner import RunSpec, run
+    from bench.scenarios import Scenario
+
+    sc = Scenario(
+        dist="Cf+Zu", ref="step", delay=1, t_end=0.6, t_changes=(0.05,), levels=((0, 0), (0.4, 0.3))
+    )
+    res = run(RunSpec.make(name, sc))
+    assert res.status == "ok", res.reason
+    assert res.spec.controller_options()["delay"] == 1 and res.spec.controller_options()["t_ref"] == 0.95
+    assert res.diagnostics[-1].predicted.shape == (18, 2)
+    assert max(res.metrics["max_abs_error"][k] for k in range(2)) < 0.45  # the step itself is 0.4 rad
+
+
+@needs_croc
 @pytest.mark.parametrize("name", ["crocoddyl-fddp", "crocoddyl-boxfddp"])
 def test_closed_loop_on_the_panda_at_1khz_tracks(menagerie, name):
     """The Panda at Tc = 1 ms, N = 90, default weights and reference (first move): ok, max |e| < 10 mrad."""
@@ -270,3 +313,4 @@ def test_perf_peers_rows_carry_the_algo_names(menagerie, capsys):
     for name in NAMES:
         assert got[name]["algo"] == name and got[name]["status"] == "ok", got[name]
         assert got[name]["median_us"] > 0 and len(got[name]["round_medians_us"]) == 2
+        assert len(got[name]["max_abs_error"]) == 7

@@ -354,6 +354,10 @@ class CrocPeer:
         converged = bool(self.solver.solve(xs, us, cfg.max_iter, False))
         return converged, None
 
+    def _iterations(self, converged: bool) -> int:
+        """Steps the solver took: mim-solvers test convergence before a step, so ``iter`` counts them."""
+        return int(self.solver.iter)
+
     # -- helpers ---------------------------------------------------------------------------------
     def _pin(self, v: np.ndarray) -> np.ndarray:
         """A per-joint vector in Pinocchio's order."""
@@ -467,7 +471,7 @@ class CrocPeer:
         else:
             try:
                 converged, failure = self._solve(xs0, us0)
-                iterations = int(self.solver.iter)
+                iterations = self._iterations(converged)
                 if failure is not None:
                     fallback = f"hold u(k-1): {self.name} failed ({failure})"
             except Exception as exc:  # any solver failure falls back, never stops the loop
@@ -551,6 +555,10 @@ class CrocoddylFddp(CrocPeer):
         solver = self._croc.SolverFDDP(problem)
         solver.th_stop = self.config.tol
         return solver
+
+    def _iterations(self, converged: bool) -> int:
+        """Steps taken: FDDP tests its stopping rule after the step of an iteration, at index ``iter``."""
+        return int(self.solver.iter) + (1 if converged else 0)
 
     def _solve(self, xs: list[np.ndarray], us: list[np.ndarray]) -> tuple[bool, str | None]:
         s = self.solver
