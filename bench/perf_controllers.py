@@ -371,8 +371,8 @@ def peers_table(
 
     Each round runs every (case, reference) once, in the same order, so that a change of the
     machine's load hits every case alike. A row pools the steps of its rounds: ``median_us`` and
-    ``p99_us`` over all of them, ``round_medians_us`` per round; ``ise`` is the last round's (the
-    runs are deterministic); ``ratio_no`` and ``ratio_npln`` divide the median by the default
+    ``p99_us`` over all of them, ``round_medians_us`` per round; ``ise`` and ``max_abs_error`` (per
+    joint [rad]) are the last round's (the runs are deterministic); ``ratio_no`` and ``ratio_npln`` divide the median by the default
     mpc-no's and mpc-npln's on the same reference. ``options`` (e.g. N, Nu) go to every case.
     """
     if isinstance(repeats, bool) or not isinstance(repeats, int) or not 1 <= repeats <= 100:
@@ -424,6 +424,7 @@ def peers_table(
                 "options": dict(spec.options),
                 "status": res.status,
                 "ise": float(res.metrics["ise"]),
+                "max_abs_error": [float(v) for v in res.metrics["max_abs_error"]],
                 "median_us": float(np.median(us)),
                 "p99_us": float(np.percentile(us, 99)),
                 "round_medians_us": [float(np.median(s)) for s in samples[label, ref]],
