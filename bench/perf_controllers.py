@@ -336,13 +336,9 @@ def peer_cases(only: str | None = None) -> list[tuple[str, str, dict[str, Any]]]
 def _peer_ready(algo: str, options: dict[str, Any]) -> str | None:
     """None when the case can run here, else why not (a missing extra, no C compiler for JIT)."""
     if algo.startswith(("crocoddyl", "mim")):
-        from controllers.peers.crocoddyl_mpc import import_mim_solvers
+        from controllers.peers.crocoddyl_mpc import install_problem
 
-        try:
-            import_mim_solvers()
-        except ConfigError as exc:
-            return str(exc)
-        return None
+        return install_problem()
     if not algo.startswith(("casadi", "do-mpc")):
         return None
     try:
@@ -372,8 +368,9 @@ def peers_table(
     Each round runs every (case, reference) once, in the same order, so that a change of the
     machine's load hits every case alike. A row pools the steps of its rounds: ``median_us`` and
     ``p99_us`` over all of them, ``round_medians_us`` per round; ``ise`` and ``max_abs_error`` (per
-    joint [rad]) are the last round's (the runs are deterministic); ``ratio_no`` and ``ratio_npln`` divide the median by the default
-    mpc-no's and mpc-npln's on the same reference. ``options`` (e.g. N, Nu) go to every case.
+    joint [rad]) are the last round's (the runs are deterministic); ``ratio_no`` and ``ratio_npln``
+    divide the median by the default mpc-no's and mpc-npln's on the same reference. ``options``
+    (e.g. N, Nu) go to every case.
     """
     if isinstance(repeats, bool) or not isinstance(repeats, int) or not 1 <= repeats <= 100:
         raise ConfigError(f"repeats: must be a whole number in [1, 100], got {repeats!r}")

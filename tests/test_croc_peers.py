@@ -86,6 +86,7 @@ def test_dynamics_check_passes_on_the_eddm_and_the_panda(menagerie):
         load_robot("menagerie:franka_emika_panda").controller_model(),
     )
     assert eddm.dynamics_error <= 1e-12 and panda.dynamics_error <= 1e-12
+    assert cm.install_problem() is None
 
 
 @needs_croc
@@ -103,6 +104,7 @@ def test_dynamics_check_refuses_a_wrong_model(monkeypatch):
         cm.CrocoddylFddp(cm.CrocConfig(N=18), TC, _eddm())
     msg = str(info.value)
     assert "\n" not in msg and "crocoddyl 3" in msg and "pin==4.0.0 libpinocchio==4.0.0" in msg
+    assert cm.install_problem() == msg  # what bench perf --peers reports as the rows' reason to skip
 
 
 @needs_croc

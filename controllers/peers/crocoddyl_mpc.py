@@ -174,6 +174,28 @@ def check_dynamics(dam: Any, robot: Any, perm: np.ndarray, fv: np.ndarray) -> fl
     return worst
 
 
+def install_problem() -> str | None:
+    """None when the peers can be built here, else why not (not installed, or wrong dynamics: one line).
+
+    Imports both packages and checks Crocoddyl's forward dynamics on the EDDM's Pinocchio model
+    (with gravity, which the known bad pin drops); a few milliseconds.
+    """
+    try:
+        croc = import_crocoddyl()
+        import_mim_solvers()
+        from models.eddm.analytic import EddmAnalytic
+
+        robot = EddmAnalytic()
+        model, perm = croc_pinocchio_model(robot)
+        state = croc.StateMultibody(model)
+        actuation = croc.ActuationModelFull(state)
+        dam = croc.DifferentialActionModelFreeFwdDynamics(state, actuation, croc.CostModelSum(state, 2))
+        check_dynamics(dam, robot, np.asarray(perm, dtype=np.intp), robot.fv)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
 # -- configs -------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class CrocConfig(PeerConfig):
