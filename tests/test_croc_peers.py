@@ -143,7 +143,8 @@ def test_non_nominal_eddm_is_refused():
 def test_csqp_guard_keeps_the_process_alive():
     """A non-finite warm start or state never reaches CSQP (which would SIGABRT): fresh interpreter, exit 0.
 
-    Also checks that ``import_mim_solvers`` works in an interpreter that has not imported Crocoddyl.
+    After a non-finite measurement the next finite one is solved again. Also checks that
+    ``import_mim_solvers`` works in an interpreter that has not imported Crocoddyl.
     """
     code = (
         "import numpy as np\n"
@@ -160,6 +161,8 @@ def test_csqp_guard_keeps_the_process_alive():
         "assert why is not None and 'non-finite' in why\n"
         "r = c.step(np.array([np.nan, 0, 0, 0]), ref)\n"
         "assert r.diagnostics.status == 'hold' and r.diagnostics.degraded, r.diagnostics\n"
+        "r = c.step(np.zeros(4), ref)\n"
+        "assert r.diagnostics.fallback is None, r.diagnostics\n"
         "print('alive')\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)

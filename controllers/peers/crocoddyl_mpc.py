@@ -453,7 +453,10 @@ class CrocPeer:
                 f"ref: the reference window needs N + 1 = {N + 1} rows (samples k..k+N), got {len(q_ref)}"
             )
         xp = np.concatenate([self._pin(x[:n]), self._pin(x[n:])])
-        w = self._disturbance(xp) if np.all(np.isfinite(xp)) else self._w
+        finite_x = bool(np.all(np.isfinite(xp)))
+        w = self._disturbance(xp) if finite_x else self._w
+        if not np.all(np.isfinite(w)):  # a diverged estimate is dropped, not carried on
+            w = np.zeros(n)
         # The committed torques move the state to x(k+d); the solve starts there.
         x0 = xp
         predicted_head = []
@@ -522,7 +525,7 @@ class CrocPeer:
             degraded = True
         self._hist.append(u_pin)
         del self._hist[0]
-        self._x_prev = xp
+        self._x_prev = xp if finite_x else None  # no v(k) from a non-finite measurement
         self._w = w
         diag = Diagnostics(
             status,
