@@ -129,5 +129,7 @@ def format_peers_markdown(records: list[dict[str, Any]]) -> str:
             f"{d['ours']} | {d['rel'] * 100:+.4f} % | {within} | {d['median_us']:.0f} | {d['median_us_ours']:.0f} |"
         )
     n_ok = sum(1 for d in records if d["within"])
-    lines += ["", f"{n_ok} of {len(records)} peer runs within the expected agreement.", ""]
+    n_expected = sum(1 for d in records if d["within"] is not None)
+    same_task = "" if n_expected == len(records) else f" ({len(records) - n_expected} same-task runs: none expected)"
+    lines += ["", f"{n_ok} of {n_expected} peer runs within the expected agreement{same_task}.", ""]
     return "\n".join(lines) + "\n"
