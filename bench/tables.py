@@ -75,6 +75,7 @@ PEER_TOLERANCE = {"mpc-no": 1e-3, "mpc-npln": 1e-2}
 
 def peer_records(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     """For every run of a peer: ours (the same scenario and options) and the relative ISE difference."""
+    from controllers.peers.crocoddyl_mpc import SAME_TASK
     from controllers.registry import entries
 
     known = entries()
@@ -99,7 +100,7 @@ def peer_records(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
                 "peer": r["algo"], "ours": ref_algo, "ref": r["ref"], "dist": r["dist"], "Nu": int(r["Nu"]),
                 "ise": ise, "ise_ours": ise_ours, "rel": rel, "status": r["status"],
                 "within": (abs(rel) <= PEER_TOLERANCE[ref_algo])
-                if not (math.isnan(rel) or "same_task" in known[r["algo"]].capabilities)
+                if not (math.isnan(rel) or SAME_TASK in known[r["algo"]].capabilities)
                 else None,
                 "median_us": float(r["compute_us_median"]),
                 "median_us_ours": float(mine["compute_us_median"]) if mine else math.nan,

@@ -32,7 +32,7 @@ def _algos() -> list[str]:
 def test_every_controller_runs_within_limits_deterministically(request, robot, algo):
     """Each registered controller × robot: status ok, torques finite and within limits, the same run twice equal."""
     peer = "peer" in entry(algo).capabilities
-    if entry(algo).factory.__module__ == "controllers.peers.crocoddyl_mpc":
+    if "same_task" in entry(algo).capabilities:  # the Crocoddyl peers
         pytest.importorskip("crocoddyl", reason="the Crocoddyl peers need the 'croc' extra: pip install -e '.[croc]'")
     elif peer:
         pytest.importorskip("casadi", reason="the peers need the 'peers' extra: pip install -e '.[peers]'")
