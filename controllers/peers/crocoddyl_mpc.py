@@ -53,7 +53,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from controllers.base import Diagnostics, Reference, StepResult
-from controllers.peers.problem import PeerConfig, check_float, check_int, per_joint
+from controllers.peers.problem import PeerConfig, check_float, check_int, per_joint, reset_inputs
 from models.errors import ConfigError, EddmError
 
 INSTALL_HINT = 'pip install -e ".[croc]"'
@@ -402,16 +402,7 @@ class CrocPeer:
     def reset(self, x0: np.ndarray, u_prev: np.ndarray | None = None) -> None:
         """Forget the past: the arm is at ``x0`` (2n,) and every earlier torque was ``u_prev`` (n,) [N m]."""
         n = self._n
-        x0 = np.asarray(x0, dtype=float)
-        if x0.shape != (2 * n,) or not np.all(np.isfinite(x0)):
-            raise EddmError(f"x0: must be a finite state [q; qd] of shape ({2 * n},), got {x0!r}")
-        if u_prev is None:
-            u = np.zeros(n)
-        else:
-            u = np.asarray(u_prev, dtype=float)
-            if u.shape != (n,) or not np.all(np.isfinite(u)):
-                raise EddmError(f"u_prev: must be a finite torque of shape ({n},) [N m], got {u_prev!r}")
-            u = np.clip(u, -self._u_max_ours, self._u_max_ours)
+        _, u = reset_inputs(x0, u_prev, self._u_max_ours)
         up = self._pin(u)
         self._hist = [up.copy() for _ in range(self._d + 1)]  # u(k-d-1..k-1) applied, Pinocchio's order
         self._x_prev: np.ndarray | None = None

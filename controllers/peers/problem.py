@@ -330,6 +330,23 @@ class BufferedFunction:
 
 
 # -- the bookkeeping every peer shares ------------------------------------------------------------
+def reset_inputs(x0: Any, u_prev: Any, u_max: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``reset``'s arguments checked: x0 as a finite state (2n,), u_prev (default 0) finite (n,) and clipped.
+
+    An EddmError names the argument otherwise; n is ``len(u_max)``.
+    """
+    n = len(u_max)
+    x0 = np.asarray(x0, dtype=float)
+    if x0.shape != (2 * n,) or not np.all(np.isfinite(x0)):
+        raise EddmError(f"x0: must be a finite state [q; qd] of shape ({2 * n},), got {x0!r}")
+    if u_prev is None:
+        return x0, np.zeros(n)
+    u = np.asarray(u_prev, dtype=float)
+    if u.shape != (n,) or not np.all(np.isfinite(u)):
+        raise EddmError(f"u_prev: must be a finite torque of shape ({n},) [N m], got {u_prev!r}")
+    return x0, np.clip(u, -u_max, u_max)
+
+
 class Solved:
     """One solver's answer at one sample: increments z (n Nu,) [N m], status, iterations, failure reason."""
 
@@ -431,16 +448,7 @@ class PeerController:
         ``u_prev`` (default 0) is clipped to the torque limits and fills the torque history; v(0) = 0.
         """
         n = self._n
-        x0 = np.asarray(x0, dtype=float)
-        if x0.shape != (2 * n,) or not np.all(np.isfinite(x0)):
-            raise EddmError(f"x0: must be a finite state [q; qd] of shape ({2 * n},), got {x0!r}")
-        if u_prev is None:
-            u = np.zeros(n)
-        else:
-            u = np.asarray(u_prev, dtype=float)
-            if u.shape != (n,) or not np.all(np.isfinite(u)):
-                raise EddmError(f"u_prev: must be a finite torque of shape ({n},) [N m], got {u_prev!r}")
-            u = np.clip(u, -self._u_max, self._u_max)
+        _, u = reset_inputs(x0, u_prev, self._u_max)
         self._hist = [tuple(u.tolist())] * (self._d + 1)
         self._x_prev: tuple[float, ...] | None = None
         self._v_filtered = np.zeros(2 * n)  # v_f(k-1) of the v_smoothing filter
