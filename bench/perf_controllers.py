@@ -305,8 +305,17 @@ PEERS: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("casadi-rti gn", "casadi-rti", {}),
     ("casadi-rti gn jit", "casadi-rti", {"jit": True}),
     ("do-mpc", "do-mpc", {}),
+    ("crocoddyl-fddp", "crocoddyl-fddp", {}),
+    ("crocoddyl-fddp converged", "crocoddyl-fddp", {"max_iter": 100}),
+    ("crocoddyl-boxfddp", "crocoddyl-boxfddp", {}),
+    ("crocoddyl-boxfddp converged", "crocoddyl-boxfddp", {"max_iter": 100}),
+    ("mim-sqp", "mim-sqp", {}),
+    ("mim-csqp", "mim-csqp", {}),
+    ("mim-csqp converged", "mim-csqp", {"max_iter": 100}),
 )
-"""The peers (Gauss-Newton Hessians are casadi-sqp's default; casadi-rti is Gauss-Newton by construction)."""
+"""The peers (Gauss-Newton Hessians are casadi-sqp's default; casadi-rti is Gauss-Newton by construction).
+The Crocoddyl and mim-solvers peers (the 'croc' extra) run one iteration per sample unless labelled
+'converged' (up to 100 iterations, to their stopping rule)."""
 REFS = ("cubic", "step")
 
 
@@ -328,6 +337,10 @@ def peer_cases(only: str | None = None) -> list[tuple[str, str, dict[str, Any]]]
 
 def _peer_ready(algo: str, options: dict[str, Any]) -> str | None:
     """None when the case can run here, else why not (a missing extra, no C compiler for JIT)."""
+    if algo.startswith(("crocoddyl", "mim")):
+        from controllers.peers.crocoddyl_mpc import install_problem
+
+        return install_problem()
     if not algo.startswith(("casadi", "do-mpc")):
         return None
     try:
@@ -356,9 +369,10 @@ def peers_table(
 
     Each round runs every (case, reference) once, in the same order, so that a change of the
     machine's load hits every case alike. A row pools the steps of its rounds: ``median_us`` and
-    ``p99_us`` over all of them, ``round_medians_us`` per round; ``ise`` is the last round's (the
-    runs are deterministic); ``ratio_no`` and ``ratio_npln`` divide the median by the default
-    mpc-no's and mpc-npln's on the same reference. ``options`` (e.g. N, Nu) go to every case.
+    ``p99_us`` over all of them, ``round_medians_us`` per round; ``ise`` and ``max_abs_error`` (per
+    joint [rad]) are the last round's (the runs are deterministic); ``ratio_no`` and ``ratio_npln``
+    divide the median by the default mpc-no's and mpc-npln's on the same reference. ``options``
+    (e.g. N, Nu) go to every case.
     """
     if isinstance(repeats, bool) or not isinstance(repeats, int) or not 1 <= repeats <= 100:
         raise ConfigError(f"repeats: must be a whole number in [1, 100], got {repeats!r}")
@@ -409,6 +423,7 @@ def peers_table(
                 "options": dict(spec.options),
                 "status": res.status,
                 "ise": float(res.metrics["ise"]),
+                "max_abs_error": [float(v) for v in res.metrics["max_abs_error"]],
                 "median_us": float(np.median(us)),
                 "p99_us": float(np.percentile(us, 99)),
                 "round_medians_us": [float(np.median(s)) for s in samples[label, ref]],
@@ -490,6 +505,7 @@ def targets(rows: list[dict], ref: str = "cubic") -> list[dict]:
 
     add("MPC-NO <= 1/3 of casadi-sqp (Gauss-Newton, JIT)", no, "casadi-sqp gn jit", "fraction", 1.0 / 3.0)
     add("MPC-NO >= 20x faster than casadi-ipopt", no, "casadi-ipopt", "speedup", 20.0)
+    add("MPC-NO >= 3x faster than Crocoddyl FDDP (one iteration)", no, "crocoddyl-fddp", "speedup", 3.0)
     add("MPC-NPLn <= 1/3 of casadi-rti (Gauss-Newton, JIT)", npln, "casadi-rti gn jit", "fraction", 1.0 / 3.0)
     add("MPC-NPLn on proxsuite, for comparison", "mpc-npln proxsuite", "casadi-rti gn jit", "info", math.nan)
     add("MPC-NO on proxsuite, for comparison", "mpc-no proxsuite", "casadi-sqp gn jit", "info", math.nan)

@@ -78,6 +78,7 @@ PEER_TOLERANCE = {"mpc-no": 1e-3, "mpc-npln": 1e-2}
 
 def peer_records(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     """For every run of a peer: ours (the same scenario and options) and the relative ISE difference."""
+    from controllers.peers.crocoddyl_mpc import SAME_TASK
     from controllers.registry import entries
 
     known = entries()
@@ -101,7 +102,9 @@ def peer_records(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
             {
                 "peer": r["algo"], "ours": ref_algo, "ref": r["ref"], "dist": r["dist"], "Nu": int(r["Nu"]),
                 "ise": ise, "ise_ours": ise_ours, "rel": rel, "status": r["status"],
-                "within": (abs(rel) <= PEER_TOLERANCE[ref_algo]) if not math.isnan(rel) else None,
+                "within": (abs(rel) <= PEER_TOLERANCE[ref_algo])
+                if not (math.isnan(rel) or SAME_TASK in known[r["algo"]].capabilities)
+                else None,
                 "median_us": float(r["compute_us_median"]),
                 "median_us_ours": float(mine["compute_us_median"]) if mine else math.nan,
             }
@@ -117,7 +120,8 @@ def format_peers_markdown(records: list[dict[str, Any]]) -> str:
         "## Peers beside ours",
         "",
         "Converged peers (casadi-ipopt, casadi-sqp, do-mpc) against our MPC-NO, within 0.1 %; the real-time "
-        "iteration casadi-rti against our MPC-NPLn, within 1 %.",
+        "iteration casadi-rti against our MPC-NPLn, within 1 %. Same-task peers (Crocoddyl, mim-solvers) pose "
+        "another problem for the same task: no agreement is expected of them (-).",
         "",
         "| ref | dist | Nu | peer | ISE peer | ISE ours | ours | rel. diff | within | median µs peer | median µs ours |",
         "|---|---|---:|---|---:|---:|---|---:|:-:|---:|---:|",
@@ -129,5 +133,7 @@ def format_peers_markdown(records: list[dict[str, Any]]) -> str:
             f"{d['ours']} | {d['rel'] * 100:+.4f} % | {within} | {d['median_us']:.0f} | {d['median_us_ours']:.0f} |"
         )
     n_ok = sum(1 for d in records if d["within"])
-    lines += ["", f"{n_ok} of {len(records)} peer runs within the expected agreement.", ""]
+    n_expected = sum(1 for d in records if d["within"] is not None)
+    same_task = "" if n_expected == len(records) else f" ({len(records) - n_expected} same-task runs: none expected)"
+    lines += ["", f"{n_ok} of {n_expected} peer runs within the expected agreement{same_task}.", ""]
     return "\n".join(lines) + "\n"
