@@ -246,3 +246,39 @@ def test_first_step_of_a_fresh_process_is_not_the_kernel_load():
     for label, first, median in rows:
         why = f"{label}: first step {float(first) * 1e3:.1f} ms (median {float(median) * 1e6:.1f} us)"
         assert float(first) < 0.05, why
+
+
+def test_mpc_no_on_a_7_joint_arm_reaches_the_same_optimum_warm_or_cold(menagerie):
+    """The Panda at Tc = 1 ms, N = 90: MPC-NO's plan from the arms' default warm start and from the paper's
+    constant start are optima of (7) (tests/reference.py: the cost each reports, a KKT residual within what
+    the SQP's stopping rule leaves) with costs equal to 1e-8."""
+    from models.fast import model as km
+    from models.robots import load_robot
+
+    robot = load_robot("menagerie:franka_emika_panda").controller_model()
+    n, K, Tc = robot.n, robot.kernel_constants(), 0.001
+
+    def step(x, u):
+        out = np.empty(2 * n)
+        km.f_into(K, n, Tc, np.asarray(x, dtype=float), np.asarray(u, dtype=float), out)
+        return out
+
+    rng = np.random.default_rng(4)
+    q0 = np.array([0.0, 0.3, 0.0, -1.5, 0.0, 1.8, 0.0])
+    x = np.concatenate([q0 + rng.uniform(-0.05, 0.05, n), rng.uniform(-0.2, 0.2, n)])
+    Q = np.tile(q0 + 0.1, (91, 1))
+    ref = Reference(Q, 0 * Q, 0 * Q)
+    costs = []
+    for warm in (True, False):
+        ctrl = MpcNO(MpcConfig(N=90, Nu=2, psi=(10.0,), lam=(1e-4,), warm_start=warm, tol=1e-10), Tc, robot)
+        ctrl.reset(x, np.zeros(n))
+        for _ in range(3):  # the third sample starts from the shifted second plan when warm
+            res = ctrl.step(x, ref)
+        p = reference.problem_of(ctrl, step)
+        z = ctrl.last_plan
+        assert res.diagnostics.status == "ok" and res.diagnostics.fallback is None
+        assert res.diagnostics.cost == pytest.approx(reference.cost(p, z), rel=1e-10)
+        tol_u = 1e-10 * (1.0 + robot.u_max.max())
+        assert reference.kkt_residual(p, z) <= 10.0 * reference.hessian_norm(p, z) * tol_u + 1e-9
+        costs.append(res.diagnostics.cost)
+    assert costs[0] == pytest.approx(costs[1], rel=1e-8)
