@@ -261,7 +261,7 @@ def spec_from_args(a: argparse.Namespace):
 
 
 def _cmd_run(a: argparse.Namespace) -> int:
-    from bench.perf_controllers import critical_path
+    from bench.perf.controllers import critical_path
     from bench.runner import run, validate
 
     spec = spec_from_args(a)
@@ -490,28 +490,27 @@ def _cmd_perf(a: argparse.Namespace) -> int:
         return _cmd_perf_peers(a)
     timed_runs = 1 if a.timed_runs is None else a.timed_runs
     if a.what in ("plants", "all"):
-        from bench import perf_plants
+        from bench.perf import plants
 
-        print(perf_plants.format_rows(perf_plants.run(repeats=a.repeats)))
+        print(plants.format_rows(plants.run(repeats=a.repeats)))
     if a.what in ("controllers", "all"):
-        from bench import perf_controllers
+        from bench.perf import controllers as pc
 
-        compile_s = perf_controllers.compile_seconds()
-        rows = perf_controllers.run_all(samples=a.samples, repeats=timed_runs, arms=not a.no_arms)
+        compile_s = pc.compile_seconds()
+        rows = pc.run_all(samples=a.samples, repeats=timed_runs, arms=not a.no_arms)
         if a.json:
             print(json.dumps(rows, indent=1, default=float))
         else:
-            print(perf_controllers.format_rows(rows, compile_s))
-            why = None if a.no_arms else perf_controllers.arms_available()
+            print(pc.format_rows(rows, compile_s))
+            why = None if a.no_arms else pc.arms_available()
             if why:
                 print(f"(the Panda at 1 kHz is not timed: {why})")
     if a.grid:
-        from bench import perf_controllers
+        from bench.perf.grid import grid_wall_time
 
-        g = perf_controllers.grid_wall_time(jobs=2, repeats=timed_runs, baseline=a.grid_baseline)
+        g = grid_wall_time(jobs=2, repeats=timed_runs, baseline=a.grid_baseline)
         print(json.dumps(g, indent=1) if a.json else (
-            f"paper grid ({g['runs']} runs, {g['jobs']} jobs): kernel python {g['python_s']:.1f} s, "
-            f"compiled {g['compiled_s']:.1f} s, ratio {g['ratio']:.2f}"
+            f"paper grid ({g['runs']} runs, {g['jobs']} jobs): {g['compiled_s']:.1f} s"
         ))  # fmt: skip
         if a.grid_baseline and not a.json:
             print(
@@ -523,7 +522,10 @@ def _cmd_perf(a: argparse.Namespace) -> int:
 
 def _cmd_perf_peers(a: argparse.Namespace) -> int:
     """`perf --peers`: our controllers and the peers, interleaved, then the speed targets."""
-    from bench import perf_controllers as pc
+    from bench.perf import controllers as pc
+    from bench.perf import peers
+    from bench.perf import targets as pt
+    from bench.perf.grid import grid_wall_time
     from models.robots import load_robot
 
     robot = load_robot(a.robot)
@@ -542,32 +544,31 @@ def _cmd_perf_peers(a: argparse.Namespace) -> int:
         raise EddmError(f"refs: must be references from {', '.join(REFERENCES)} separated by commas, got {a.refs!r}")
     compile_s = pc.compile_seconds()
     rounds = 3 if a.timed_runs is None else a.timed_runs  # --timed-runs honoured, 3 when not given
-    rows = pc.peers_table(base, repeats=rounds, only=a.only, refs=refs,
+    rows = peers.peers_table(base, repeats=rounds, only=a.only, refs=refs,
                           options=opts, progress=not a.json)  # fmt: skip
-    goals = pc.targets(rows, refs[0])
+    goals = pt.targets(rows, refs[0])
     arm_rows: list[dict] = []
     why = None if a.no_arms else pc.arms_available()
     if not a.no_arms and why is None:
         arm_rows = pc.run_arm_cases(repeats=rounds)
-        goals += pc.arm_targets(arm_rows)
+        goals += pt.arm_targets(arm_rows)
     grid = None
     if a.grid:
         grid_runs = 1 if a.timed_runs is None else a.timed_runs
-        grid = pc.grid_wall_time(jobs=2, repeats=grid_runs, baseline=a.grid_baseline)
-        goals.append(pc.grid_target(grid))
+        grid = grid_wall_time(jobs=2, repeats=grid_runs, baseline=a.grid_baseline)
         if a.grid_baseline:
-            goals.append(pc.grid_baseline_target(grid))
+            goals.append(pt.grid_baseline_target(grid))
     if a.json:
         out = {"peers": rows, "arms": arm_rows, "grid": grid, "targets": goals}
         print(json.dumps(out, indent=1, default=float))
         return 0
     print(f"{base.label()}; median and p99 per step [us], pooled over the interleaved rounds\n")
-    print(pc.format_peers(rows))
+    print(peers.format_peers(rows))
     if arm_rows:
         print(pc.format_rows(arm_rows))
     elif why:
         print(f"(the Panda at 1 kHz is not timed: {why})")
-    print(pc.format_targets(goals))
+    print(pt.format_targets(goals))
     total = sum(compile_s.values())
     print(f"Kernels' first call (compile or disk-cache load), not in the figures: {total:.2f} s")
     return 0

@@ -110,7 +110,7 @@ def test_algo_in_any_case_runs_and_a_typo_gets_did_you_mean(capsys):
 @pytest.mark.parametrize("given,rounds", [(None, 3), ("1", 1), ("2", 2)])
 def test_perf_peers_honours_timed_runs(given, rounds, monkeypatch):
     """`perf --peers --timed-runs N` times N interleaved rounds (3 when not given), never silently 3."""
-    from bench import perf_controllers
+    from bench.perf import controllers, peers
 
     seen = []
 
@@ -121,8 +121,8 @@ def test_perf_peers_honours_timed_runs(given, rounds, monkeypatch):
         seen.append(repeats)
         raise StopError
 
-    monkeypatch.setattr(perf_controllers, "compile_seconds", lambda: {})
-    monkeypatch.setattr(perf_controllers, "peers_table", peers_table)
+    monkeypatch.setattr(controllers, "compile_seconds", lambda: {})
+    monkeypatch.setattr(peers, "peers_table", peers_table)
     args = ["perf", "--peers", "--no-arms"] + (["--timed-runs", given] if given else [])
     with pytest.raises(StopError):
         main(args)

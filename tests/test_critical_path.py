@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from bench.cli import main
-from bench.perf_controllers import critical_path
+from bench.perf.controllers import critical_path
 from bench.runner import RunResult, RunSpec, run
 from bench.scenarios import Scenario
 from controllers.base import Diagnostics
