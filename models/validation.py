@@ -120,6 +120,30 @@ def check_per_joint_fields(config: Any, n: int, robot: str = "this arm") -> None
                 )
 
 
+def check_output_name(field: str, name: Any, where: str = "NAME") -> str:
+    """A name that becomes one output folder (``where``): non-empty, no path separator, not ``.`` or ``..``.
+
+    A grid or study named ``../../x``, ``/tmp/x`` or ``""`` would write outside ``results/`` or
+    straight into it; such a name is a ConfigError naming ``field``.
+    """
+    import os
+
+    seps = {"/", "\\", os.sep} | ({os.altsep} if os.altsep else set())
+    bad = (
+        not isinstance(name, str)
+        or not name.strip()
+        or name.strip() in (".", "..")
+        or any(sep in name for sep in seps)
+        or "\0" in name
+    )
+    if bad:
+        raise ConfigError(
+            f"{field}: must be a plain folder name for {where} (not empty, no '/' or '\\', not '.' or "
+            f"'..'), got {name!r}"
+        )
+    return name
+
+
 def all_finite(a: np.ndarray) -> bool:
     """Whether every entry of the small float array ``a`` is finite.
 
