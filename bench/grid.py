@@ -4,17 +4,19 @@ from __future__ import annotations
 
 import itertools
 import math
+import os
 import tomllib
 from pathlib import Path
 from typing import Any
 
 from bench.paper import PAPER_PLANTS, paper_grid
 from bench.runner import RunSpec, validate
-from bench.scenarios import Scenario, parse_delay, parse_levels
-from controllers.registry import algorithms, entry, make_config
+from bench.scenarios import Scenario, canonical_disturbance, parse_delay, parse_levels
+from controllers.registry import algorithms, entry, make_config, unused_options
 from models.errors import ConfigError
-from models.robots import load_robot
-from models.validation import check_per_joint_fields
+from models.files import read_text
+from models.robots import Robot, load_robot
+from models.validation import check_output_name, check_per_joint_fields
 
 MAX_RUNS = 20_000
 """Largest grid a TOML file may describe (``sweep --max-runs`` raises it for one sweep)."""
@@ -83,8 +85,33 @@ def _check_type(where: str, key: str, value: Any, types: tuple[type, ...]) -> No
         raise ConfigError(f"{where}: {key} must be {names}, got {type(value).__name__} {value!r}")
 
 
-def spec_from_values(values: dict[str, Any], where: str = "run") -> RunSpec:
-    """Build a RunSpec from flat key/values (scenario keys, 'algo', controller options)."""
+def _unused_scenario_keys(given: set[str], dist: str, robot: Robot) -> dict[str, str]:
+    """The scenario keys in ``given`` that would not act with disturbance ``dist`` (canonical), with why."""
+    parts = set(dist.split("+"))
+    out: dict[str, str] = {}
+    if "Zu" not in parts:
+        for key in ("zu_torque", "zu_joint", "zu_time"):
+            if key in given:
+                out[key] = f"sets the Zu disturbance, but dist {dist!r} has no Zu"
+    payload = any(p.startswith("payload:") for p in parts) or ("P1" in parts and not robot.is_eddm)
+    if "payload_distance" in given and not payload:
+        out["payload_distance"] = f"places a payload, but dist {dist!r} carries none"
+    return out
+
+
+def spec_from_values(
+    values: dict[str, Any],
+    where: str = "run",
+    droppable: frozenset[str] | set[str] = frozenset(),
+    dropped: dict[str, str] | None = None,
+) -> RunSpec:
+    """Build a RunSpec from flat key/values (scenario keys, 'algo', controller options).
+
+    A key that would not act in this run (a Zu setting without Zu, a QP option of MPC-NPLa...) is
+    an error naming why, unless it is in ``droppable`` (a grid's [base] or [sweep] key, which may
+    act only in some of the runs it is crossed with): then it is left out of this run and recorded
+    in ``dropped`` (key -> why).
+    """
     values = dict(values)
     algo = values.pop("algo", None)
     if algo is None:
@@ -116,6 +143,20 @@ def spec_from_values(values: dict[str, Any], where: str = "run") -> RunSpec:
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
     kwargs: dict[str, Any] = {"robot": robot.key, "Tc": Tc}
+
+    def drop_or_refuse(unused: dict[str, str], where_from: dict[str, Any]) -> None:
+        for key, why in unused.items():
+            if key not in droppable:
+                raise ConfigError(f"{key}: {why}, so it would not act; leave it out")
+            where_from.pop(key)
+            if dropped is not None:
+                dropped.setdefault(key, why)
+
+    try:
+        dist = canonical_disturbance(scen.get("dist", "Cf" if robot.is_eddm else "nominal"), robot.key)
+        drop_or_refuse(_unused_scenario_keys(set(scen), dist, robot), scen)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
     try:
         kwargs["delay"] = parse_delay(scen.pop("delay", 0), Tc)
         if "levels" in scen:
@@ -141,7 +182,9 @@ def spec_from_values(values: dict[str, Any], where: str = "run") -> RunSpec:
         raise ConfigError(f"{where}: a number is out of range") from None
     kwargs.update(scen)
     try:
-        spec = RunSpec.make(algo, Scenario(**kwargs), **options)
+        scenario = Scenario(**kwargs)
+        drop_or_refuse(unused_options(algo, RunSpec.make(algo, scenario).context(), options), options)
+        spec = RunSpec.make(algo, scenario, **options)
         spec.resolved()
         validate(spec)  # Tc a whole multiple of Tp, as `bench run` checks
         check_per_joint_fields(make_config(algo, spec.controller_options()), robot.n, robot.key)
@@ -197,12 +240,11 @@ def load_grid(path: str | Path, max_runs: int | None = None) -> tuple[str, list[
     """
     limit = MAX_RUNS if max_runs is None else max_runs
     path = Path(path)
+    if not os.path.lexists(path):
+        raise ConfigError(f"grid: file {path} not found; pass 'paper' or an existing .toml file")
+    text = read_text(path, "grid")
     try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"grid: file {path} not found; pass 'paper' or an existing .toml file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"grid: cannot read {path}: {exc}") from None
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"grid: {path} is not valid TOML: {exc}") from None
     unknown = sorted(set(data) - TOP_KEYS)
@@ -212,6 +254,7 @@ def load_grid(path: str | Path, max_runs: int | None = None) -> tuple[str, list[
         )
     name = data.get("name", path.stem)
     _check_type("grid", "name", name, (str,))
+    check_output_name("grid: name", name, "results/NAME")
     base = data.get("base", {})
     sweep = data.get("sweep", {})
     runs = data.get("runs", [])
@@ -229,6 +272,16 @@ def load_grid(path: str | Path, max_runs: int | None = None) -> tuple[str, list[
             f"limit of {limit:,}; split the grid or raise the limit with --max-runs {total}"
         )
     specs: list[RunSpec] = []
+    dropped: dict[str, str] = {}  # keys of [base] or [sweep] left out of some run, with why
+    acted: set[str] = set()  # keys that acted in some run
+
+    def add(values: dict[str, Any], where: str, droppable: set[str]) -> None:
+        left_out: dict[str, str] = {}
+        specs.append(spec_from_values(values, where, droppable, left_out))
+        acted.update(set(values) - set(left_out))
+        for key, why in left_out.items():
+            dropped.setdefault(key, why)
+
     if sweep or not runs:
         keys = list(sweep)
         for combo in itertools.product(*(sweep[k] for k in keys)):
@@ -238,12 +291,18 @@ def load_grid(path: str | Path, max_runs: int | None = None) -> tuple[str, list[
                 if keys
                 else "grid base"
             )
-            specs.append(spec_from_values(values, where))
+            add(values, where, set(values))
     for i, run in enumerate(runs):
         _check_type("grid", f"runs[{i}]", run, (dict,))
-        specs.append(spec_from_values({**base, **run}, f"grid runs[{i}]"))
+        add({**base, **run}, f"grid runs[{i}]", set(base) - set(run))
     if not specs:
         raise ConfigError(f"grid: {path} defines no runs; add a [sweep] or [[runs]] table")
+    never = [k for k in dropped if k not in acted]
+    if never:
+        key = never[0]
+        raise ConfigError(
+            f"grid: {key}: acts in no run of the grid ({dropped[key]}); leave it out"
+        )
     return name, specs
 
 

@@ -124,11 +124,15 @@ def compile_seconds() -> dict[str, float]:
 
 # -- bench perf --------------------------------------------------------------------------------------
 def eddm_scenario(samples: int, delay: int = 0) -> Scenario:
-    """The timing scenario: ``samples`` samples of Tc = 5 ms, a train of cubic moves, Cf + Zu."""
+    """The timing scenario: ``samples`` samples of Tc = 5 ms, a train of cubic moves, Cf + Zu (from 1.25 s,
+    or from half the run when it is shorter than 2.5 s, so that Zu acts)."""
     t_end = samples * TC
     changes = tuple(0.15 + float(i) for i in range(max(1, int(math.ceil(t_end - 0.15)))) if 0.15 + i < t_end)
     levels = tuple((0.0, 0.0) if i % 2 == 0 else (1.13, 1.10) for i in range(len(changes) + 1))
-    return Scenario(dist="Cf+Zu", Tc=TC, t_end=t_end, t_changes=changes, levels=levels, delay=delay)
+    zu_time = min(Scenario.zu_time, round(0.5 * t_end / TC) * TC)
+    return Scenario(
+        dist="Cf+Zu", Tc=TC, t_end=t_end, t_changes=changes, levels=levels, delay=delay, zu_time=zu_time
+    )
 
 
 def arm_scenario(samples: int) -> Scenario:
@@ -172,7 +176,10 @@ def _row(label: str, spec: RunSpec, target: float, res: RunResult) -> dict:
 def _warm(spec: RunSpec) -> None:
     sc = spec.scenario
     fields = _fields(sc)
-    fields.update(t_end=min(0.5, sc.t_end), t_changes=(0.15,), levels=sc.levels[:2])
+    t_end = round(min(0.5, sc.t_end) / sc.Tc) * sc.Tc  # a whole number of samples
+    fields.update(t_end=t_end, t_changes=(0.15,), levels=sc.levels[:2])
+    if sc.has_external_torque:  # Zu must act within the short warm-up run
+        fields["zu_time"] = min(sc.zu_time, 0.5 * t_end)
     run(RunSpec(spec.algo, Scenario(**fields), spec.options))
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -191,6 +190,14 @@ class Scenario:
         set_(self, "Tc", check_float("tc", self.Tc, 0.0, 0.1, lo_open=True, unit=" [s]"))
         set_(self, "delay", check_int("delay", self.delay, 0, MAX_DELAY, " samples"))
         set_(self, "t_end", check_float("t_end", self.t_end, 0.0, MAX_T_END, lo_open=True, unit=" [s]"))
+        samples = self.t_end / self.Tc
+        if round(samples) < 1 or abs(round(samples) - samples) > 1e-9 * max(1.0, samples):
+            lo, hi = math.floor(samples) * self.Tc, (math.floor(samples) + 1) * self.Tc
+            nearest = f"{hi:g} s" if lo <= 0.0 else f"{lo:g} or {hi:g} s"
+            raise ConfigError(
+                f"t_end: must be a whole number of samples of Tc = {self.Tc:g} s, got {self.t_end!r} s "
+                f"({samples:.6g} samples); the nearest are {nearest}"
+            )
         for name in ("t_move", "Tp"):
             set_(self, name, check_float(name, getattr(self, name), 0.0, MAX_T_END, lo_open=True, unit=" [s]"))
         set_(self, "zu_time", check_float("zu_time", self.zu_time, -MAX_T_END, MAX_T_END, unit=" [s]"))
@@ -221,10 +228,14 @@ class Scenario:
                 f"levels: need {len(self.t_changes) + 1} levels for {len(self.t_changes)} reference "
                 f"changes (set the change times with --changes / t_changes), got {len(self.levels)}"
             )
-        if list(self.t_changes) != sorted(self.t_changes) or any(
+        if any(b <= a for a, b in zip(self.t_changes, self.t_changes[1:], strict=False)) or any(
             not (0.0 <= t < self.t_end) for t in self.t_changes
         ):
-            raise ConfigError(f"t_changes: must be increasing times in [0, t_end), got {self.t_changes!r}")
+            raise ConfigError(
+                f"t_changes: must be strictly increasing times in [0, t_end = {self.t_end:g} s), one per "
+                f"reference change, got {self.t_changes!r}"
+            )
+        self._check_disturbance_options(rob)
         if not isinstance(self.delay_source, str) or self.delay_source not in DELAY_SOURCES:
             valid = ", ".join(DELAY_SOURCES)
             raise ConfigError(f"delay_source: must be one of {valid}, got {self.delay_source!r}")
@@ -254,6 +265,36 @@ class Scenario:
             raise ConfigError(
                 f"delay: {self.delay} samples is not shorter than the run ({self.n_samples} samples of Tc); "
                 "no torque would ever act"
+            )
+
+    def _check_disturbance_options(self, rob: Robot) -> None:
+        """Zu must act within the run; Zu's and the payload's settings must not be given without them."""
+        parts = self._parts()
+        if "Zu" in parts:
+            last = (self.n_samples - 1) * self.Tc  # the last sample whose interval the torque can act over
+            if self.zu_time - 1e-9 > last:
+                raise ConfigError(
+                    f"dist: Zu acts from zu_time = {self.zu_time:g} s, but the last control interval of the "
+                    f"run starts at {last:g} s (t_end = {self.t_end:g} s): Zu would never act; set t_end > "
+                    f"{self.zu_time:g} s, an earlier zu_time, or a dist without Zu"
+                )
+        else:
+            joint, torque = _zu_default(rob)
+            for name, value, default in (
+                ("zu_torque", self.zu_torque, torque),
+                ("zu_joint", self.zu_joint, joint),
+                ("zu_time", self.zu_time, presets.ZU_TIME),
+            ):
+                if value != default:
+                    shown = value + 1 if name == "zu_joint" else value
+                    raise ConfigError(
+                        f"{name}: set to {shown:g}, but dist {self.dist!r} has no Zu, so it would not act; "
+                        "add Zu to dist or leave it out"
+                    )
+        if self.payload_distance is not None and self.payload is None:
+            raise ConfigError(
+                f"payload_distance: set to {self.payload_distance:g} m, but dist {self.dist!r} carries no "
+                f"payload (payload:KG{'' if rob.is_eddm else ' or P1'}), so it would not act; leave it out"
             )
 
     # -- derived ------------------------------------------------------------------------------
@@ -378,10 +419,9 @@ def read_delay_trace(path: str) -> tuple[float, ...]:
 
 @functools.lru_cache(maxsize=32)
 def _read_trace(path: str) -> tuple[float, ...]:
-    try:
-        text = Path(path).read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"delay_trace: cannot read {path}: {exc}") from None
+    from models.files import MAX_TRACE_BYTES, read_text
+
+    text = read_text(path, "delay_trace", MAX_TRACE_BYTES)
     out: list[float] = []
     for i, line in enumerate(text.splitlines(), 1):
         item = line.split("#", 1)[0].strip()

@@ -39,6 +39,32 @@ def mpc_defaults(ctx: Context, options: dict[str, Any]) -> dict[str, Any]:
     return opts
 
 
+NO_QP = ("solver", "qp_eps_abs", "slack_penalty", "y_min", "y_max")
+"""MpcConfig fields of the QP (23): MPC-NPLa has none (it trims (24) or (31), without output limits)."""
+SQP_ONLY = ("tol", "max_iter", "warm_start")
+"""MpcConfig fields of MPC-NO's SQP iterations only."""
+
+
+def mpc_unused(algo: str):  # noqa: ANN201 - an UnusedFn
+    """The options an MPC entry would not use: MPC-NPLa's QP fields, MPC-NO's SQP fields elsewhere,
+    and ``delay_aware`` false when there is no loop delay to be unaware of (or ``delay`` is given)."""
+    no_qp = "MPC-NPLa solves no QP (it trims (24) or (31), without output limits)"
+    ignored = {"mpc-npla": dict.fromkeys(NO_QP, no_qp), "mpc-npln": {}, "mpc-no": {}}[algo]
+    if algo != "mpc-no":
+        ignored.update({name: f"only MPC-NO's SQP iterations use it, not {algo}" for name in SQP_ONLY})
+
+    def unused(ctx: Context, options: dict[str, Any]) -> dict[str, str]:
+        out = {k: why for k, why in ignored.items() if k in options}
+        if options.get("delay_aware") is False:
+            if "delay" in options:
+                out["delay_aware"] = "the MPC's own delay is given (delay), which delay_aware would set"
+            elif ctx.delay == 0:
+                out["delay_aware"] = "the loop has no fixed delay for the MPC to be unaware of"
+        return out
+
+    return unused
+
+
 def ctc_defaults(ctx: Context, options: dict[str, Any]) -> dict[str, Any]:
     """The paper's tuning on the EDDM; ALPHA rad/s on every joint of any other arm."""
     opts = dict(options)
@@ -82,11 +108,11 @@ def entries() -> list[Entry]:
     extra = {"delay_aware": (bool,)}
     return [
         Entry("mpc-no", _mpc("MpcNO"), MpcConfig, mpc_defaults, mpc_caps, extra,
-              "MPC-NO: nonlinear optimisation (7) by Gauss-Newton SQP"),
+              "MPC-NO: nonlinear optimisation (7) by Gauss-Newton SQP", mpc_unused("mpc-no")),
         Entry("mpc-npln", _mpc("MpcNPLn"), MpcConfig, mpc_defaults, mpc_caps, extra,
-              "MPC-NPLn: nonlinear prediction, linearisation, QP (23)"),
+              "MPC-NPLn: nonlinear prediction, linearisation, QP (23)", mpc_unused("mpc-npln")),
         Entry("mpc-npla", _mpc("MpcNPLa"), MpcConfig, mpc_defaults, mpc_caps, extra,
-              "MPC-NPLa: analytic (24) or K1 (30)-(31), trimmed"),
+              "MPC-NPLa: analytic (24) or K1 (30)-(31), trimmed", mpc_unused("mpc-npla")),
         Entry("ctc-pid", _ctc("CtcPid"), CtcPidConfig, ctc_defaults, frozenset({"paper", "ctc"}), {},
               "CTC-PID (40), triple-pole tuning"),
         Entry("ctc-pid2dof", _ctc("CtcPid2dof"), CtcPid2dofConfig, ctc2dof_defaults,

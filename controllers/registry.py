@@ -54,10 +54,16 @@ class Context:
 
 
 DefaultsFn = Callable[[Context, dict[str, Any]], dict[str, Any]]
+UnusedFn = Callable[[Context, dict[str, Any]], dict[str, str]]
+"""``unused(context, options) -> {name: why}``: the given options that would not act in this run."""
 
 
 def _no_defaults(ctx: Context, options: dict[str, Any]) -> dict[str, Any]:
     return dict(options)
+
+
+def _none_unused(ctx: Context, options: dict[str, Any]) -> dict[str, str]:
+    return {}
 
 
 @dataclass(frozen=True)
@@ -79,6 +85,10 @@ class Entry:
     """Options the defaults consume that are not config fields, with their types (e.g. delay_aware)."""
     description: str = ""
     """One line for --help and reports."""
+    unused: UnusedFn = _none_unused
+    """``unused(context, options) -> {name: why}``: options given that this controller would not use in
+    this run (e.g. a QP solver for a controller without a QP); giving one is an error, so that no
+    option is accepted and silently ignored."""
 
     def option_names(self) -> tuple[str, ...]:
         """Config fields and extra options."""
@@ -200,13 +210,26 @@ def option_names(algo: str) -> tuple[str, ...]:
     return entry(algo).option_names()
 
 
+def unused_options(algo: str, ctx: Context, options: dict[str, Any]) -> dict[str, str]:
+    """The given ``options`` that ``algo`` would not use in a run of ``ctx``, each with the reason."""
+    return dict(entry(algo).unused(ctx, dict(options)))
+
+
 def resolve_options(algo: str, ctx: Context, options: dict[str, Any]) -> dict[str, Any]:
-    """Options with the entry's per-scenario defaults filled in (unknown keys are an error)."""
+    """Options with the entry's per-scenario defaults filled in.
+
+    Unknown keys are an error, and so is an option that would not act in this run (the entry's
+    :attr:`Entry.unused`), naming why.
+    """
     ent = entry(algo)
     names = set(ent.option_names())
     unknown = sorted(set(options) - names)
     if unknown:
         raise ConfigError(f"{unknown[0]}: not an option of {algo}; valid: {', '.join(sorted(names))}")
+    unused = ent.unused(ctx, dict(options))
+    if unused:
+        name, why = next(iter(unused.items()))
+        raise ConfigError(f"{name}: {why}, so it would not act; leave it out")
     return ent.defaults(ctx, dict(options))
 
 

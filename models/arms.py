@@ -67,6 +67,7 @@ import mujoco
 import numpy as np
 
 from models.errors import ConfigError
+from models.files import check_regular_file
 
 if TYPE_CHECKING:
     from models.pinocchio_model import PinocchioModel
@@ -74,6 +75,7 @@ if TYPE_CHECKING:
 __all__ = [
     "DATASHEET_TORQUE_LIMITS",
     "DEFAULT_ENTRIES",
+    "MAX_TORQUE_LIMIT",
     "PAYLOAD_INERTIA",
     "MjcfArm",
     "clear_cache",
@@ -105,6 +107,10 @@ DATASHEET_TORQUE_LIMITS: dict[str, dict[str, float]] = {
     },
 }
 """Torque limits [N m] by MJCF model name and joint name, used where the file gives none."""
+
+MAX_TORQUE_LIMIT = 1e6
+"""Largest joint torque limit accepted [N m] ([N] for a slide joint): the scenarios' bound on an external
+torque, so that a forcerange of 1e300 is named here and not later as the Zu torque derived from it."""
 
 PAYLOAD_INERTIA = 1e-8
 """Rotational inertia of the payload point mass about its centre, each axis [kg m^2]."""
@@ -332,9 +338,13 @@ def load_arm(key: str) -> MjcfArm:
     if kind == "menagerie":
         path, canonical, name = _menagerie_file(rest)
     else:
-        path = Path(rest).expanduser().resolve()
-        if not path.is_file():
+        try:
+            path = Path(rest).expanduser().resolve()
+        except (OSError, RuntimeError) as exc:  # RuntimeError: a symlink loop (Python < 3.13)
+            raise ConfigError(f"robot: cannot resolve the MJCF path {rest!r}: {_one_line(exc)}") from None
+        if not os.path.lexists(path):
             raise ConfigError(f"robot: MJCF file {rest!r} does not exist (resolved to {str(path)!r})")
+        check_regular_file(path, "robot")  # a FIFO or a device would block MuJoCo's parser
         canonical, name = f"mjcf:{path}", f"mjcf:{path.stem}"
     stat = path.stat()
     cache_key = (canonical, str(path), stat.st_size, stat.st_mtime_ns)
@@ -394,6 +404,9 @@ def _menagerie_file(rest: str) -> tuple[Path, str, str]:
 
 
 def _read_spec(path: Path) -> mujoco.MjSpec:
+    from models.plants import _install_warning_handler
+
+    _install_warning_handler()  # MuJoCo's parser warnings (a NaN in the file) would write MUJOCO_LOG.TXT
     try:
         return mujoco.MjSpec.from_file(str(path))
     except Exception as exc:  # noqa: BLE001 - MuJoCo's parser errors become one line
@@ -541,6 +554,11 @@ def _inspect(path: Path, key: str, name: str) -> MjcfArm:
         if not (math.isfinite(limit) and limit > 0.0):
             raise refuse(
                 f"joint {jname!r}: torque range from {source} must contain 0 inside, got limit {limit:g}"
+            )
+        if limit > MAX_TORQUE_LIMIT:
+            raise refuse(
+                f"joint {jname!r}: torque limit {limit:g} from {source} is beyond {MAX_TORQUE_LIMIT:g} "
+                "[N m or N]; give the actuator its real forcerange"
             )
         u_max.append(float(limit))
         sources.append(source)

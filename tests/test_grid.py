@@ -131,3 +131,38 @@ def test_bad_realtime_keys_are_one_line_errors(tmp_path, keys, match):
     with pytest.raises(ConfigError, match=match) as info:
         load_grid(_write(tmp_path, RT_BASE + keys + '\n[sweep]\nalgo = ["ctc-pid"]\n'))
     assert "\n" not in str(info.value) and str(info.value).startswith("grid ")
+
+
+def test_a_key_that_acts_in_some_runs_is_left_out_of_the_others(tmp_path):
+    """A [base] key crossed with runs it does not act in (solver with MPC-NPLa, zu_time with Cf) is left
+    out of those runs, whose ids are then those of the runs without it; a key that acts in no run, or a
+    [[runs]] table's own key that does not act, is an error naming why."""
+    from bench.runner import RunSpec
+    from bench.scenarios import Scenario
+
+    text = (
+        '[base]\nsolver = "daqp"\nzu_time = 1.0\n'
+        '[sweep]\nalgo = ["mpc-npln", "mpc-npla"]\ndist = ["Cf", "Cf+Zu"]\n'
+    )
+    _, specs = load_grid(_write(tmp_path, text))
+    by = {(s.algo, s.scenario.dist): s for s in specs}
+    assert dict(by["mpc-npln", "Cf"].options) == {"solver": "daqp"}
+    assert dict(by["mpc-npla", "Cf"].options) == {}
+    assert by["mpc-npla", "Cf"].run_id() == RunSpec.make("mpc-npla", Scenario()).run_id()
+    assert by["mpc-npla", "Cf+Zu"].scenario.zu_time == 1.0 and by["mpc-npla", "Cf"].scenario.zu_time == 1.25
+    with pytest.raises(ConfigError, match=r"^grid: solver: acts in no run of the grid \(MPC-NPLa solves"):
+        load_grid(_write(tmp_path, '[base]\nsolver = "daqp"\n[sweep]\nalgo = ["mpc-npla"]\nNu = [1, 2]\n'))
+    with pytest.raises(
+        ConfigError, match=r"^grid runs\[1\]: zu_time: sets the Zu disturbance, but dist 'Cf'"
+    ):
+        load_grid(_write(tmp_path, '[[runs]]\nalgo = "ctc-pid"\n[[runs]]\nalgo = "ctc-pid"\nzu_time = 0.5\n'))
+
+
+@pytest.mark.parametrize("name", ["../../x", "/tmp/x", "", " ", ".", "..", "a/b", "a\\\\b"])
+def test_names_that_leave_the_results_folder_are_refused(tmp_path, name):
+    """A grid name becomes results/NAME: a path separator, '.', '..' or an empty name is refused."""
+    with pytest.raises(ConfigError, match="^grid: name: must be a plain folder name for results/NAME"):
+        load_grid(_write(tmp_path, f'name = "{name}"\n[sweep]\nalgo = ["ctc-pid"]\n'))
+    assert (
+        load_grid(_write(tmp_path, 'name = "my..grid-2"\n[sweep]\nalgo = ["ctc-pid"]\n'))[0] == "my..grid-2"
+    )

@@ -78,8 +78,12 @@ def test_entry_point_controller_runs_in_a_sweep_with_two_workers(plugin, tmp_pat
     from bench.sweep import sweep
 
     assert "user-pd" in registry.algorithms()
-    specs = [RunSpec.make("user-pd", Scenario(t_end=0.2, t_changes=(0.05,), levels=((0, 0), (0.1, 0.1))), kp=k)
-             for k in (200.0, 300.0, 400.0)]
+    specs = [
+        RunSpec.make(
+            "user-pd", Scenario(t_end=0.65, t_changes=(0.05,), t_move=0.1, levels=((0, 0), (0.1, 0.1))), kp=k
+        )
+        for k in (200.0, 300.0, 400.0)
+    ]
     rows = sweep(specs, tmp_path / "out", grid="plugin", jobs=2, progress=False)
     assert len(rows) == 3 and all(r["status"] == "ok" for r in rows), [r["reason"] for r in rows]
     local = run(specs[1])
@@ -135,3 +139,27 @@ def test_register_and_unregister(monkeypatch):
         registry.unregister("mpc-no")
     registry.unregister("hold")
     assert "hold" not in registry.algorithms()
+
+
+def test_options_a_controller_would_not_use_are_errors():
+    """MPC-NPLa takes no QP options and no output limits, only MPC-NO takes the SQP options, and
+    delay_aware = false needs a loop delay: each such option is an error naming why, before anything runs."""
+    from bench.runner import RunSpec
+    from bench.scenarios import Scenario
+    from models.errors import ConfigError
+
+    for algo, option, value in (
+        ("mpc-npla", "solver", "daqp"),
+        ("mpc-npla", "qp_eps_abs", 1e-9),
+        ("mpc-npla", "y_min", (-1.0, -1.0)),
+        ("mpc-npla", "slack_penalty", 10.0),
+        ("mpc-npln", "max_iter", 3),
+        ("mpc-npla", "warm_start", True),
+        ("mpc-npln", "delay_aware", False),
+    ):
+        with pytest.raises(ConfigError, match=f"^{option}: .*, so it would not act; leave it out$"):
+            RunSpec.make(algo, Scenario(), **{option: value}).resolved()
+    RunSpec.make("mpc-no", Scenario(), max_iter=3, solver="daqp").resolved()
+    RunSpec.make("mpc-npln", Scenario(delay=1), delay_aware=False).resolved()
+    with pytest.raises(ConfigError, match="^delay_aware: the MPC's own delay is given"):
+        RunSpec.make("mpc-npln", Scenario(delay=1), delay_aware=False, delay=0).resolved()

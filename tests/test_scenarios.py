@@ -92,3 +92,33 @@ def test_realtime_fields_are_checked():
         Scenario(delay_source="measured", compute_scale=-1.0)
     sc = Scenario(delay_source="measured", compute_scale=3)
     assert sc.compute_scale == 3.0 and not sc.deterministic and Scenario().deterministic
+
+
+def test_settings_that_would_not_act_are_refused():
+    """Zu after the run, Zu's settings without Zu and a payload distance without a payload are errors
+    naming the conflict; the defaults themselves pass (a scenario without Zu keeps Zu's default values)."""
+    short = {"t_end": 1.0, "t_changes": (0.1, 0.4)}
+    with pytest.raises(ConfigError, match=r"^dist: Zu acts from zu_time = 1.25 s, .* Zu would never act"):
+        Scenario(dist="Cf+Zu", **short)
+    Scenario(dist="Cf+Zu", zu_time=0.995, **short)  # acts over the last interval [0.995, 1.0)
+    with pytest.raises(ConfigError, match="Zu would never act"):
+        Scenario(dist="Cf+Zu", zu_time=0.996, **short)
+    for key, value in (("zu_torque", 3.0), ("zu_joint", 0), ("zu_time", 0.3)):
+        with pytest.raises(ConfigError, match=f"^{key}: set to .* dist 'Cf' has no Zu, so it would not act"):
+            Scenario(**{key: value})
+    assert Scenario(dist="Cf").zu_torque == 4.0
+    with pytest.raises(ConfigError, match=r"^payload_distance: .* dist 'Cf\+P1' carries no payload"):
+        Scenario(dist="Cf+P1", payload_distance=0.1)  # the EDDM's P1 is a lumped set, not a point mass
+    assert Scenario(dist="payload:1", payload_distance=0.1).payload == (1.0, 0.1)
+
+
+def test_change_times_are_distinct_and_t_end_whole_samples():
+    """Two changes at one time, or a t_end between samples (0.0123 s was rounded to 0.010 s), are errors."""
+    with pytest.raises(ConfigError, match="^t_changes: must be strictly increasing"):
+        Scenario(t_changes=(0.1, 0.1))
+    between = r"^t_end: must be a whole number of samples of Tc = 0.005 s, got 0.0123 s \(2.46 samples\)"
+    with pytest.raises(ConfigError, match=between):
+        Scenario(t_end=0.0123, t_changes=(0.001,), levels=((0, 0), (1, 1)))
+    with pytest.raises(ConfigError, match="the nearest are 0.005 s"):
+        Scenario(t_end=0.001, t_changes=(0.0,), levels=((0, 0), (1, 1)))
+    assert Scenario(Tc=0.0075, t_end=0.6, t_changes=(0.05,), levels=((0, 0), (1, 1))).n_samples == 80
