@@ -104,6 +104,25 @@ def row_from_result(result: RunResult) -> dict[str, Any]:
     }
 
 
+KEPT_METRICS = ("ise", "overshoot_pct", "max_abs_error", "saturation_fraction")
+"""Columns a finished (not failed) run always has as finite numbers."""
+
+
+def is_finished(row: dict[str, Any]) -> bool:
+    """Whether a row read back records a finished simulation that ``--resume`` may keep.
+
+    Its status must be one of :data:`bench.runner.STATUSES` other than ``failed`` (a row with an
+    unknown status such as ``great`` was not written by this version's runner) and its metrics
+    (:data:`KEPT_METRICS`) finite: a row that says ok with ISE NaN is not trusted, and runs again.
+    """
+    from bench.runner import STATUSES
+
+    if row.get("status") not in STATUSES or row["status"] == "failed":
+        return False
+    values = [row.get(k) for k in KEPT_METRICS]
+    return all(isinstance(v, float) and math.isfinite(v) for v in values)
+
+
 def deterministic_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The rows whose results are reproducible bit for bit (``deterministic``): what a golden
     comparison may hold against recorded values. A run timed on this machine (``--delay

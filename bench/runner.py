@@ -27,12 +27,16 @@ if TYPE_CHECKING:
 
 MAX_VELOCITY = 200.0  # [rad/s] a state beyond this is taken as divergence
 
-STATUSES = ("ok", "degraded", "unstable", "failed")
+STATUSES = ("ok", "degraded", "unchecked", "unstable", "failed")
 """Run status classes, from best to worst:
 
 - ``ok``: the run completed, every torque came from the controller's own law or first optimiser,
-  and the tracking criterion holds;
+  and every tracking criterion below was checked and holds;
 - ``degraded``: as ok, but some torques came from a fallback or a hold (counted in the reason);
+- ``unchecked``: the run completed and no criterion of ``unstable`` fails, but the run ends less
+  than ``SETTLE_TIME`` s after its last reference move, so the settling and saturation criteria
+  could not be checked; the reason names the shortest ``t_end`` that would be checked
+  (:func:`checked_t_end`). Never ok: a loop that does not track would pass unseen;
 - ``unstable``: the run completed but the loop did not track: after settling (the last
   ``SETTLE_WINDOW`` s, when the last move ended at least ``SETTLE_TIME`` s before) some joint's
   |e| exceeds ``UNSTABLE_ERROR``, or an overshoot exceeds ``UNSTABLE_OVERSHOOT_PCT``, or a joint
@@ -145,9 +149,9 @@ class RunResult:
     """Real-time modes: plant substeps of Tp after k Tc at which u(k) started to act, (Nsym,); -1 if it
     never acted (a later torque overtook it, or the run ended first); None for the fixed delay."""
     status: str = "ok"
-    """'ok' or 'failed'."""
+    """One of :data:`STATUSES` ('ok' or 'failed' until the run is classified)."""
     reason: str = ""
-    """Why a failed run failed."""
+    """Why the run is not ok (empty for ok)."""
     metrics: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
 
@@ -334,9 +338,9 @@ def classify(result: RunResult) -> tuple[str, str]:
     n = len(result.u)
     robot = sc.robot_obj
     problems: list[str] = []
-    last_move_end = (sc.t_changes[-1] + (sc.t_move if sc.ref == "cubic" else 0.0)) if sc.t_changes else 0.0
     window = max(1, int(round(min(SETTLE_WINDOW, 0.1 * sc.t_end) / sc.Tc)))
-    if sc.t_end - last_move_end >= SETTLE_TIME:
+    settled = is_checked(sc)
+    if settled:
         e = np.abs(result.q_ref[-window:] - result.q[-window:])
         worst = float(e.max())
         if worst > UNSTABLE_ERROR:
@@ -351,18 +355,56 @@ def classify(result: RunResult) -> tuple[str, str]:
         j = int(np.argmax((below | above).any(axis=0)))
         problems.append(f"joint {j + 1} left its range [{robot.q_min[j]:.3g}, {robot.q_max[j]:.3g}] rad")
     sat = np.abs(result.u[-window:]) >= robot.u_max - 1e-9
-    settled = sc.t_end - last_move_end >= SETTLE_TIME
     if n and settled and sat.any(axis=1).mean() >= SUSTAINED_SATURATION:
         problems.append(f"torques saturated in {sat.any(axis=1).mean() * 100:.0f} % of the final {window} samples")
     if problems:
         return "unstable", "; ".join(problems)
     degraded = [d for d in result.diagnostics if d.degraded]
+    fallback = ""
     if degraded:
         holds = sum(1 for d in degraded if d.status == "hold")
-        return "degraded", (
+        fallback = (
             f"{len(degraded)} of {n} torques from a fallback ({holds} held u(k-1)); first: {degraded[0].fallback}"
         )
+    if not settled:
+        return "unchecked", unchecked_reason(sc) + (f"; {fallback}" if fallback else "")
+    if degraded:
+        return "degraded", fallback
     return "ok", ""
+
+
+def last_move_end(sc: Scenario) -> float:
+    """When the reference's last move ends [s]: the last change (plus t_move if cubic), 0 without one."""
+    if not sc.t_changes:
+        return 0.0
+    return sc.t_changes[-1] + (sc.t_move if sc.ref == "cubic" else 0.0)
+
+
+def is_checked(sc: Scenario) -> bool:
+    """Whether a run of ``sc`` lasts ``SETTLE_TIME`` after its last move, so that every criterion of
+    :data:`STATUSES` applies (a rounding of 1e-9 s is allowed: 1.4 - 0.9 is 0.49999999999999994)."""
+    return sc.t_end - last_move_end(sc) >= SETTLE_TIME - 1e-9
+
+
+def checked_t_end(sc: Scenario) -> float:
+    """The shortest t_end [s], a whole number of samples, for which a run of ``sc`` is checked."""
+    samples = math.ceil((last_move_end(sc) + SETTLE_TIME) / sc.Tc - 1e-9)
+    return samples * sc.Tc
+
+
+def unchecked_reason(sc: Scenario) -> str:
+    """Why a run of ``sc`` is 'unchecked', naming the shortest t_end that would be checked."""
+    end = last_move_end(sc)
+    if not sc.t_changes:
+        when = f"the run is shorter than {SETTLE_TIME:g} s (t_end = {sc.t_end:g} s)"
+    elif end >= sc.t_end:
+        when = f"the last reference move ends at {end:g} s, after t_end = {sc.t_end:g} s"
+    else:
+        when = (
+            f"the last reference move ends at {end:g} s, less than {SETTLE_TIME:g} s before "
+            f"t_end = {sc.t_end:g} s"
+        )
+    return f"settling and saturation not checked: {when}; t_end >= {checked_t_end(sc):.10g} s is checked"
 
 
 def compute_metrics(result: RunResult, k_done: int) -> dict[str, Any]:
@@ -396,9 +438,67 @@ def compute_metrics(result: RunResult, k_done: int) -> dict[str, Any]:
     }
 
 
+MEMORY_CAP_ENV = "EDDM_MAX_MEMORY_GB"
+"""Environment variable of the per-run memory cap [GB] (``--max-memory`` sets it for one command)."""
+DEFAULT_MEMORY_CAP_GB = 4.0
+"""Default per-run memory cap [GB, 1e9 bytes]: a run estimated above it is refused before it starts."""
+BASE_MEMORY = 500e6  # [bytes]
+"""A worker's interpreter, numpy, MuJoCo and the compiled kernels (measured peaks 220-250 MB, up to
+450 MB in a process that compiles the kernels)."""
+SAMPLE_MEMORY = 512  # [bytes]
+"""What the loop records per sample: states, torques, timings, one Diagnostics (CTC-PID measured 390 B)."""
+PREDICTIVE_SAMPLE_MEMORY = 2048  # [bytes]
+"""Per sample for a controller with a horizon, plus 16 N n for its predicted outputs (MPC-NPLa
+N = 18: 2.0 KB measured, N = 180: 3.6 KB, at Tc = 1e-4 s over 30 s)."""
+
+
+def memory_cap() -> float:
+    """The per-run memory cap [bytes]: ``EDDM_MAX_MEMORY_GB`` [GB] if set, else DEFAULT_MEMORY_CAP_GB."""
+    import os
+
+    text = os.environ.get(MEMORY_CAP_ENV, "").strip()
+    if not text:
+        return DEFAULT_MEMORY_CAP_GB * 1e9
+    try:
+        gb = float(text)
+    except ValueError:
+        gb = math.nan
+    if not (math.isfinite(gb) and gb > 0):
+        raise ConfigError(f"{MEMORY_CAP_ENV}: must be a number of GB > 0, got {text!r}")
+    return gb * 1e9
+
+
+def estimate_memory(spec: RunSpec) -> float:
+    """An upper estimate of a run's peak memory [bytes]: the process, the controller's arrays
+    (its config's ``memory_bytes(n)``, if it has one) and what the loop records per sample."""
+    sc = spec.scenario
+    cfg = make_config(spec.algo, spec.controller_options())
+    n = sc.n_joints
+    ctl = getattr(cfg, "memory_bytes", None)
+    controller = float(ctl(n)) if callable(ctl) else 0.0
+    horizon = getattr(cfg, "N", 0)
+    per_sample = SAMPLE_MEMORY + (PREDICTIVE_SAMPLE_MEMORY + 16 * horizon * n if horizon else 0)
+    return BASE_MEMORY + controller + (sc.n_samples + horizon + 1) * per_sample
+
+
+def check_memory(spec: RunSpec, cap: float | None = None) -> None:
+    """A ConfigError if the run's estimated memory exceeds ``cap`` [bytes] (default :func:`memory_cap`)."""
+    cap = memory_cap() if cap is None else cap
+    need = estimate_memory(spec)
+    if need > cap:
+        cfg = spec.resolved()["controller"]
+        sizes = ", ".join(f"{k}={cfg[k]}" for k in ("N", "Nu") if k in cfg)
+        raise ConfigError(
+            f"memory: the run would need about {need / 1e9:.3g} GB ({sizes + ', ' if sizes else ''}"
+            f"{spec.scenario.n_samples:,} samples), more than the cap of {cap / 1e9:.3g} GB; make it smaller "
+            f"or raise the cap with --max-memory GB (or {MEMORY_CAP_ENV})"
+        )
+
+
 def validate(spec: RunSpec) -> None:
-    """Check a spec fully without running it (raises ConfigError)."""
+    """Check a spec fully without running it (raises ConfigError), its memory estimate included."""
     from models.plants import substeps
 
     substeps(spec.scenario.Tc, spec.scenario.Tp)
     spec.resolved()
+    check_memory(spec)

@@ -54,6 +54,7 @@ from bench.results import (
     empty_row,
     failed_row,
     grid_hash,
+    is_finished,
     row_from_result,
 )
 from bench.runner import RunResult, RunSpec, run, validate
@@ -63,10 +64,12 @@ RUNS_FILE = "runs.csv"
 PROVENANCE_FILE = "provenance.json"
 LOCK_FILE = ".sweep.lock"
 """Held (flock) by the sweep writing into a folder; holds that sweep's pid."""
-BAD_STATUSES = ("failed", "unstable")
-"""Row statuses that count as bad: `python -m bench sweep` exits with code 3 if any row has one."""
+BAD_STATUSES = ("failed", "unstable", "unchecked")
+"""Row statuses that count as bad: `python -m bench sweep` exits with code 3 if any row has one
+(an unchecked run is not known to track: it ends too soon after its last move to be checked)."""
 RERUN_STATUSES = ("failed",)
-"""Row statuses that ``resume`` runs again; every other status is a finished simulation and kept."""
+"""Row statuses that ``resume`` runs again, as are rows of an unknown status or with non-finite
+metrics (:func:`bench.results.is_finished`); every other row is a finished simulation and kept."""
 MAX_CRASHES = 2
 """A run whose worker process dies this many times is recorded as failed."""
 ENTRY_POINT_GROUP = "eddm_bench.controllers"
@@ -695,7 +698,7 @@ def prepare_output(
     keep: list[dict] = []
     kept: set[str] = set()
     for r in found:
-        if r["run_id"] in ids and r["run_id"] not in kept and r["status"] not in RERUN_STATUSES:
+        if r["run_id"] in ids and r["run_id"] not in kept and is_finished(r):
             kept.add(r["run_id"])
             keep.append(r)
     return results, keep

@@ -25,7 +25,7 @@ PANDA = "menagerie:franka_emika_panda"
 def _scenario() -> Scenario:
     base = Scenario(robot=PANDA, dist="nominal", Tc=0.005)
     fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
-    fields.update(t_end=0.4, t_changes=(0.05,), levels=base.levels[:2])
+    fields.update(t_end=0.7, t_changes=(0.05,), t_move=0.15, levels=base.levels[:2])  # checked: 0.5 s settled
     return Scenario(**fields)
 
 

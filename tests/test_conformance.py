@@ -15,12 +15,16 @@ ROBOTS = ("eddm", "menagerie:franka_emika_panda", "menagerie:universal_robots_ur
 
 
 def _short(robot: str, **kw) -> Scenario:
+    """A short run that is still checked: it lasts SETTLE_TIME = 0.5 s after its move ends (0.25 s)."""
     if robot == "eddm":
-        return Scenario(robot=robot, dist="Cf+Zu", t_end=0.4, t_changes=(0.05,), levels=((0, 0), (0.3, 0.4)), zu_time=0.2, **kw)
-    from models.robots import load_robot
+        lv = ((0, 0), (0.3, 0.4))
+    else:
+        from models.robots import load_robot
 
-    lv = load_robot(robot).default_levels()[:2]
-    return Scenario(robot=robot, dist="Cf+Zu", t_end=0.4, t_changes=(0.05,), levels=lv, zu_time=0.2, **kw)
+        lv = load_robot(robot).default_levels()[:2]
+    return Scenario(
+        robot=robot, dist="Cf+Zu", t_end=0.75, t_changes=(0.05,), t_move=0.2, levels=lv, zu_time=0.2, **kw
+    )
 
 
 def _algos() -> list[str]:
@@ -58,8 +62,18 @@ def _prefiltered(result, t_f: float) -> np.ndarray:
     return np.array([pf.step(list(r))[0] for r in result.q_ref[:-1]])
 
 
-@pytest.mark.parametrize("arm", ["franka_emika_panda", "kuka_iiwa_14", "kinova_gen3", "ufactory_xarm7",
-                                 "universal_robots_ur5e", "universal_robots_ur10e", "ufactory_lite6"])
+@pytest.mark.parametrize(
+    "arm",
+    [
+        "franka_emika_panda",
+        "kuka_iiwa_14",
+        "kinova_gen3",
+        "ufactory_xarm7",
+        "universal_robots_ur5e",
+        "universal_robots_ur10e",
+        "ufactory_lite6",
+    ],
+)
 def test_new_arm_tracks_with_default_tuning(menagerie, arm):
     """Default reference and tuning: all five paper controllers ok, within limits, max |e| < 10 mrad on the nominal arm.
 
@@ -80,10 +94,32 @@ def test_new_arm_tracks_with_default_tuning(menagerie, arm):
 def test_user_arm_from_mjcf_path(menagerie):
     """An arm given as mjcf:PATH runs like the Menagerie one of the same file, with the same numbers."""
     path = menagerie / "universal_robots_ur5e" / "ur5e.xml"
-    a = run(RunSpec.make("mpc-npla", Scenario(robot=f"mjcf:{path}", dist="nominal", t_end=0.5, t_changes=(0.15,),
-                                              levels=None if False else _levels("menagerie:universal_robots_ur5e"))))
-    b = run(RunSpec.make("mpc-npla", Scenario(robot="menagerie:universal_robots_ur5e", dist="nominal", t_end=0.5,
-                                              t_changes=(0.15,), levels=_levels("menagerie:universal_robots_ur5e"))))
+    a = run(
+        RunSpec.make(
+            "mpc-npla",
+            Scenario(
+                robot=f"mjcf:{path}",
+                dist="nominal",
+                t_end=0.7,
+                t_changes=(0.15,),
+                t_move=0.05,
+                levels=None if False else _levels("menagerie:universal_robots_ur5e"),
+            ),
+        )
+    )
+    b = run(
+        RunSpec.make(
+            "mpc-npla",
+            Scenario(
+                robot="menagerie:universal_robots_ur5e",
+                dist="nominal",
+                t_end=0.7,
+                t_changes=(0.15,),
+                t_move=0.05,
+                levels=_levels("menagerie:universal_robots_ur5e"),
+            ),
+        )
+    )
     assert a.status == b.status == "ok"
     np.testing.assert_array_equal(a.u, b.u)
 

@@ -13,7 +13,13 @@ from bench.runner import RunResult, RunSpec, run
 from bench.scenarios import Scenario
 from controllers.base import Diagnostics
 
-SHORT = {"t_end": 0.4, "t_changes": (0.15,), "levels": ((0.0, 0.0), (1.13, 1.10)), "dist": "Cf+Zu"}
+SHORT = {
+    "t_end": 0.4,
+    "t_changes": (0.15,),
+    "levels": ((0.0, 0.0), (1.13, 1.10)),
+    "dist": "Cf+Zu",
+    "zu_time": 0.3,
+}
 
 
 def _synthetic(phases: list[tuple[float, float, float]], algo: str = "mpc-npla", **options) -> RunResult:
@@ -80,7 +86,7 @@ def test_run_json_reports_the_critical_paths(capsys):
                 "--nrlin",
                 "5",
                 "--t-end",
-                "0.4",
+                "1.15",
                 "--changes",
                 "0.15",
                 "--levels",

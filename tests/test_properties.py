@@ -2,9 +2,10 @@
 
 Hypothesis draws one of the paper's five algorithms, a reference, a disturbance, a sampling
 period (a multiple of Tp = 1e-4 s in [0.002, 0.01] s), a delay of 0-2 samples, Nu 1-3 and a
-short run (0.3-0.6 s) with one reference change; :func:`bench.runner.run` must return, every
-computed torque must be finite and within the limits, and the status must agree with what
-was recorded (see :data:`bench.runner.STATUSES`).
+short run (0.3-0.9 s, a whole number of samples of each period) with one reference change;
+:func:`bench.runner.run` must return, every computed torque must be finite and within the
+limits, and the status must agree with what was recorded (see :data:`bench.runner.STATUSES`):
+in particular a run too short to be checked is never ok.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ def specs(draw: st.DrawFn) -> RunSpec:
     ref = draw(st.sampled_from(("cubic", "step")))
     dist = draw(st.sampled_from(("Cf", "Cf+Zu", "Cf+P1", "payload:0.5", "payload:2")))
     Tc = draw(st.sampled_from(TCS))
-    t_end = draw(st.sampled_from((0.3, 0.4, 0.5, 0.6)))
+    t_end = draw(st.sampled_from((0.3, 0.6, 0.9)))  # [s] whole samples of every TCS; 0.9 is checked
     scen = Scenario(
         ref=ref,
         dist=dist,
@@ -43,7 +44,7 @@ def specs(draw: st.DrawFn) -> RunSpec:
         t_changes=(T_CHANGE,),
         t_move=draw(st.sampled_from((0.05, 0.1, 0.2))),
         t_end=t_end,
-        zu_time=draw(st.sampled_from((0.1, 0.25))),
+        **({"zu_time": draw(st.sampled_from((0.1, 0.25)))} if "Zu" in dist else {}),
     )
     options = {"Nu": draw(st.integers(1, 3))} if algo in MPC else {}
     return RunSpec.make(algo, scen, **options)
@@ -52,7 +53,7 @@ def specs(draw: st.DrawFn) -> RunSpec:
 def _settles(sc: Scenario) -> bool:
     """Whether the after-settling error criterion of the status applies to this scenario."""
     last_move_end = sc.t_changes[-1] + (sc.t_move if sc.ref == "cubic" else 0.0)
-    return sc.t_end - last_move_end >= runner.SETTLE_TIME
+    return sc.t_end - last_move_end >= runner.SETTLE_TIME - 1e-9  # the stated rounding allowance
 
 
 def _unstable_criteria(result: runner.RunResult) -> list[str]:
@@ -104,3 +105,7 @@ def test_random_valid_runs_are_consistent(spec):
         assert (result.status == "unstable") == bool(broken), (result.status, result.reason, broken)
     if result.status == "ok":
         assert m["fallbacks"] == 0 and not any(d.degraded for d in result.diagnostics)
+    if not failed and not broken:
+        assert (result.status == "unchecked") == (not _settles(sc)), (result.status, result.reason)
+    if result.status in ("ok", "degraded"):
+        assert _settles(sc), "a run too short to be checked must not be ok"

@@ -159,18 +159,20 @@ def test_cli_realtime_options(tmp_path, capsys):
         "run",
         "--algo",
         "ctc-pid",
+        "--ref",
+        "step",
         "--t-end",
-        "0.1",
+        "0.55",
         "--changes",
         "0.05",
         "--levels",
         "0,0;0.2,0.1",
         "--json",
-    ]
+    ]  # a short run that is still checked (ok, exit 0): it lasts 0.5 s after its step
     assert main([*base, "--delay", "measured", "--compute-scale", "2"]) == 0
     assert '"deterministic": false' in capsys.readouterr().out
-    assert main([*base, "--delay-trace", _trace(tmp_path, [120.0] * 20)]) == 0
+    assert main([*base, "--delay-trace", _trace(tmp_path, [120.0] * 110)]) == 0
     assert '"deterministic": true' in capsys.readouterr().out
     assert main([*base, "--compute-scale", "2"]) == 2
     assert "compute-scale" in capsys.readouterr().err
-    assert main([*base, "--delay", "measured", "--delay-trace", _trace(tmp_path, [1.0] * 20)]) == 2
+    assert main([*base, "--delay", "measured", "--delay-trace", _trace(tmp_path, [1.0] * 110)]) == 2

@@ -62,7 +62,9 @@ def panda(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[RunResult
         mp.setenv("MENAGERIE_ROOT", str(MENAGERIE))
         home = load_robot(PANDA).home
         levels = (tuple(home), tuple(home + 0.05))  # a gentle move: the short run must end unsaturated
-        scen = Scenario(robot=PANDA, dist="nominal", t_end=0.2, levels=levels, t_changes=(0.02,), t_move=0.1)
+        scen = Scenario(
+            robot=PANDA, dist="nominal", t_end=0.62, levels=levels, t_changes=(0.02,), t_move=0.1
+        )  # checked
         for algo in PANDA_ALGOS:
             res = run(RunSpec.make(algo, scen))
             assert res.status == "ok", res.reason

@@ -9,7 +9,8 @@ from bench.scenarios import Scenario
 from controllers.base import Diagnostics, StepResult
 from controllers.registry import ALGORITHMS
 
-SHORT = {"levels": ((0.0, 0.0), (0.3, 0.4)), "t_changes": (0.05,), "t_move": 0.2, "t_end": 0.4}
+SHORT = {"levels": ((0.0, 0.0), (0.3, 0.4)), "t_changes": (0.05,), "t_move": 0.2, "t_end": 0.75}
+"""A short run that is still checked: it lasts SETTLE_TIME = 0.5 s after its move ends (0.25 s)."""
 
 
 @pytest.mark.parametrize("algo", ALGORITHMS)
@@ -142,7 +143,7 @@ def test_plant_hook_runs_the_given_plant():
     same = run(spec, plant=sc.robot_obj.make_plant(sc.plant_spec()))
     for name in ("x", "u", "u_applied", "tau_ext"):
         np.testing.assert_array_equal(getattr(same, name), getattr(plain, name), err_msg=name)
-    other = Scenario(**SHORT, dist="payload:2", zu_time=0.2)
+    other = Scenario(**SHORT, dist="payload:2")
     loaded = run(spec, plant=other.robot_obj.make_plant(other.plant_spec()))
     assert not np.array_equal(loaded.x, plain.x)
     assert loaded.spec == spec and loaded.metrics["ise"] != plain.metrics["ise"]
@@ -171,3 +172,136 @@ def test_measure_and_acted_hooks():
     assert not np.array_equal(res.x, plain.x)  # the controller acted on the biased measurement
     np.testing.assert_array_equal(res.u_applied[:, 0], np.arange(1, n + 1))
     np.testing.assert_array_equal(res.tau_ext, -1.0)
+
+
+# -- ok means checked (issue 17) -------------------------------------------------------------------
+HUGE_MOVES = {"levels": ((0.0, 0.0), (100.0, 100.0), (-100.0, -100.0)), "t_changes": (0.1, 0.4)}
+"""The issue's run that does not track at all (ISE 7444, max |e| 118 rad): two moves of 100 rad."""
+
+
+def test_a_run_too_short_to_check_is_unchecked_never_ok():
+    """A run ending less than SETTLE_TIME after its last move is 'unchecked' (never ok), naming the
+    shortest t_end that is checked; at that t_end the same loop is checked, and found unstable."""
+    short = run(RunSpec.make("ctc-pid", Scenario(**HUGE_MOVES, t_end=1.0)))
+    assert short.status == "unchecked" and short.metrics["ise"] > 1000
+    assert "t_end >= 1.4 s is checked" in short.reason
+    assert runner.checked_t_end(short.spec.scenario) == pytest.approx(1.4)
+    checked = run(RunSpec.make("ctc-pid", Scenario(**HUGE_MOVES, t_end=1.4)))
+    assert checked.status == "unstable" and "after settling" in checked.reason
+
+
+@pytest.mark.parametrize(
+    "algo,options",
+    [
+        ("ctc-pid", {"delay": 99}),
+        ("ctc-pid", {"dist": "payload:1000"}),
+        ("mpc-npln", {"du_max": (1e-6, 1e-6)}),
+        ("mpc-npln", {"y_max": (0.1, 0.1)}),
+        ("mpc-npln", {"lam": (1e308, 1e308)}),
+    ],
+    ids=["delay 99", "payload 1000 kg", "du_max 1e-6", "y_max 0.1", "lam 1e308"],
+)
+def test_the_issues_loops_that_do_not_track_are_never_ok(algo, options):
+    """Issue 17's cases: unchecked on a 1 s run (changes at 0.1 and 0.4 s), unstable at the default t_end."""
+    scen = {k: options.pop(k) for k in ("delay", "dist") if k in options}
+    lv = ((0.0, 0.0), (1.0, 1.0), (0.5, 0.5))
+    short = run(RunSpec.make(algo, Scenario(levels=lv, t_changes=(0.1, 0.4), t_end=1.0, **scen), **options))
+    assert short.status in ("unchecked", "unstable"), short.reason
+    full = run(RunSpec.make(algo, Scenario(**scen), **options))
+    assert full.status == "unstable", full.reason
+
+
+def test_a_heavy_mjcf_arm_is_never_ok(tmp_path):
+    """Links of 1e9 kg barely move: unchecked on a short run, unstable at the default t_end."""
+    pytest.importorskip("pinocchio", reason="an MJCF arm's controller model needs pin (Pinocchio)")
+    path = tmp_path / "heavy.xml"
+    path.write_text(
+        '<mujoco model="heavy"><compiler angle="radian"/><worldbody>'
+        '<body name="l1"><joint name="j1" axis="0 0 1" range="-2 1" damping="0.5"/>'
+        '<inertial pos="0.2 0 0" mass="1e9" diaginertia="0.01 0.01 0.01"/>'
+        '<body name="l2" pos="0.4 0 0"><joint name="j2" axis="0 0 1" range="-1 1"/>'
+        '<inertial pos="0.15 0 0" mass="1e9" diaginertia="0.005 0.005 0.005"/></body></body></worldbody>'
+        '<actuator><motor name="a1" joint="j1" forcerange="-20 20"/>'
+        '<motor name="a2" joint="j2" forcerange="-10 10"/></actuator></mujoco>'
+    )
+    robot = f"mjcf:{path}"
+    short_scenario = Scenario(robot=robot, dist="nominal", t_end=1.0, t_changes=(0.1, 0.4))
+    short = run(RunSpec.make("ctc-pid", short_scenario))
+    assert short.status == "unchecked", short.reason
+    full = run(RunSpec.make("ctc-pid", Scenario(robot=robot, dist="nominal")))
+    assert full.status == "unstable", full.reason
+
+
+def test_a_degraded_short_run_is_unchecked_with_its_fallbacks(monkeypatch):
+    """An unchecked run's reason also counts its fallbacks, as a degraded run's would."""
+    spec = RunSpec.make("ctc-pid", Scenario(levels=((0.0, 0.0), (0.3, 0.4)), t_changes=(0.05,), t_end=0.3))
+    result = run(spec)
+    result.diagnostics[3] = Diagnostics(status="hold", fallback="hold u(k-1)", degraded=True)
+    status, reason = runner.classify(result)
+    assert status == "unchecked" and "1 of 60 torques from a fallback" in reason
+
+
+# -- the memory estimate (issue 17) ----------------------------------------------------------------
+def test_memory_estimate_grows_with_the_horizons_and_refuses_above_the_cap(monkeypatch):
+    """The estimate grows with N, Nu and the samples; above the cap validate() refuses in well under a
+    second, and EDDM_MAX_MEMORY_GB raises the cap."""
+    import time
+
+    sc = Scenario()
+    small = runner.estimate_memory(RunSpec.make("mpc-npln", sc))
+    assert runner.BASE_MEMORY < small < runner.BASE_MEMORY + 10e6
+    assert runner.estimate_memory(RunSpec.make("mpc-npln", sc, N=400, Nu=400)) > small + 50e6
+    assert runner.estimate_memory(RunSpec.make("ctc-pid", Scenario(Tc=1e-4, t_end=600.0))) > 3e9
+    huge = RunSpec.make("mpc-no", sc, N=5000, Nu=5000)
+    monkeypatch.delenv(runner.MEMORY_CAP_ENV, raising=False)
+    t0 = time.perf_counter()
+    with pytest.raises(
+        runner.ConfigError, match=r"memory: the run would need about 3\d\.\d GB .* cap of 4 GB"
+    ):
+        runner.validate(huge)
+    assert time.perf_counter() - t0 < 1.0
+    monkeypatch.setenv(runner.MEMORY_CAP_ENV, "100")
+    runner.validate(huge)
+    monkeypatch.setenv(runner.MEMORY_CAP_ENV, "lots")
+    with pytest.raises(runner.ConfigError, match="EDDM_MAX_MEMORY_GB: must be a number"):
+        runner.validate(RunSpec.make("ctc-pid", sc))
+
+
+@pytest.mark.parametrize("algo,N,Nu", [("mpc-npln", 300, 300), ("mpc-no", 400, 50), ("mpc-npla", 600, 20)])
+def test_memory_estimate_is_an_upper_bound_of_the_measured_growth(algo, N, Nu):
+    """The controller's part of the estimate is at least the growth of the peak resident memory
+    (ru_maxrss) of a process that, after a small warm-up controller, builds this one and takes two steps."""
+    import subprocess
+    import sys
+    import textwrap
+
+    script = textwrap.dedent(f"""
+        import resource
+        import numpy as np
+        from bench.runner import RunSpec
+        from bench.scenarios import Scenario
+        from controllers.base import Reference
+        from controllers.registry import make_controller
+        import models.plants  # noqa: F401 - what a run imports
+
+        def steps(N, Nu):
+            sc = Scenario(t_end=0.01, t_changes=(0.001,), levels=((0, 0), (1, 1)))
+            spec = RunSpec.make({algo!r}, sc, N=N, Nu=Nu)
+            c = make_controller(spec.algo, 0.005, spec.controller_options(), spec.context().robot)
+            q = np.zeros((N + 1, 2))
+            c.reset(np.zeros(4), np.zeros(2))
+            for _ in range(2):
+                c.step(np.zeros(4), Reference(q + 0.1, q, q))
+
+        steps(4, 2)
+        base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        steps({N}, {Nu})
+        print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base) * 1024)
+    """)
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=300, check=True
+    )
+    growth = float(out.stdout.split()[-1])
+    spec = RunSpec.make(algo, Scenario(t_end=0.01, t_changes=(0.001,), levels=((0, 0), (1, 1))), N=N, Nu=Nu)
+    cfg = runner.make_config(algo, spec.controller_options())
+    assert cfg.memory_bytes(2) >= growth, (cfg.memory_bytes(2) / 1e6, growth / 1e6)

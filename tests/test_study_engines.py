@@ -23,7 +23,7 @@ algorithms = ["ctc-pid", "mpc-npla"]
 levels = [[0.0, 0.0], [0.3, 0.4]]
 t_changes = [0.05]
 t_move = 0.15
-t_end = 0.3
+t_end = 0.7
 [montecarlo]
 samples = 3
 seed = 5

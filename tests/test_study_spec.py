@@ -17,7 +17,7 @@ algorithms = ["ctc-pid", "mpc-npla"]
 levels = [[0.0, 0.0], [0.3, 0.4]]
 t_changes = [0.05]
 t_move = 0.2
-t_end = 0.4
+t_end = 0.75
 [montecarlo]
 samples = 3
 seed = 11
@@ -146,15 +146,15 @@ def test_a_large_study_starts_at_once():
             ('algorithms = ["ctc-pid", "mpc-npla"]', 'algorithms = ["ctc-pdi"]'),
             "algorithms: unknown algorithm 'ctc-pdi'",
         ),
-        (("t_end = 0.4", "t_end = 0.4\nNu = 2"), "scenarios[0]: Nu: unknown key for ctc-pid"),
+        (("t_end = 0.75", "t_end = 0.75\nNu = 2"), "scenarios[0]: Nu: unknown key for ctc-pid"),
         (("scale = {", "p6 = {"), "montecarlo.model.p6: unknown parameter of model; valid: scale, p1"),
         (
-            ("t_end = 0.4", "t_end = 0.4\ndist = 'payload:1'\n[montecarlo.payload]\nmass = 1.0"),
+            ("t_end = 0.75", "t_end = 0.75\ndist = 'payload:1'\n[montecarlo.payload]\nmass = 1.0"),
             "already carries a payload",
         ),
         (("samples = 3", "samples = 3\nsamples = 4"), "is not valid TOML"),
         (
-            ("t_end = 0.4", 't_end = 0.4\ndelay_source = "measured"'),
+            ("t_end = 0.75", 't_end = 0.75\ndelay_source = "measured"'),
             "scenarios[0]: delay_source: a study takes the fixed delay only, got 'measured'",
         ),
     ],

@@ -11,7 +11,8 @@ from bench.scenarios import Scenario
 from bench.sweep import sweep
 from models.errors import ConfigError
 
-SHORT = {"levels": ((0.0, 0.0), (0.3, 0.4)), "t_changes": (0.05,), "t_move": 0.2, "t_end": 0.3}
+SHORT = {"levels": ((0.0, 0.0), (0.3, 0.4)), "t_changes": (0.05,), "t_move": 0.2, "t_end": 0.75}
+"""A short run that is still checked: it lasts SETTLE_TIME = 0.5 s after its move ends (0.25 s)."""
 
 
 def _specs():
@@ -106,7 +107,7 @@ def started_run(spec):
 
 def test_expected_cost_ranks_longer_and_predictive_runs_higher():
     """The scheduling estimate grows with the horizon t_end and with a predictive controller's N x Nu."""
-    short, long = Scenario(**SHORT), Scenario(**{**SHORT, "t_end": 0.6})
+    short, long = Scenario(**SHORT), Scenario(**{**SHORT, "t_end": 1.0})
     cost = sweep_mod.expected_cost
     assert cost(RunSpec.make("ctc-pid", long)) > cost(RunSpec.make("ctc-pid", short))
     assert cost(RunSpec.make("mpc-npla", short, Nu=2)) > cost(RunSpec.make("ctc-pid", short))
@@ -118,7 +119,7 @@ def test_the_pool_hands_out_the_longest_runs_first(tmp_path, monkeypatch):
     """With two workers the first two runs started are the two of highest expected cost; rows do not
     depend on the order."""
     monkeypatch.setenv("EDDM_SWEEP_ORDER_DIR", str(tmp_path))
-    specs = [RunSpec.make("ctc-pid", Scenario(**{**SHORT, "t_end": 0.3 + 0.05 * i})) for i in range(5)]
+    specs = [RunSpec.make("ctc-pid", Scenario(**{**SHORT, "t_end": 0.75 + 0.05 * i})) for i in range(5)]
     rows = sweep(specs, tmp_path / "out", jobs=2, progress=False, run_fn=started_run)
     started = [p.name.split("-", 1)[1] for p in sorted(tmp_path.glob("0*"))]
     assert len(started) == 5
@@ -157,3 +158,24 @@ def test_a_bad_boolean_is_an_unparsable_row(tmp_path):
     good, bad = ResultsFile(path).scan()
     assert [r["run_id"] for r in good] == [rows[0]["run_id"]]
     assert len(bad) == 1 and "deterministic: 'maybe' is not True or False" in bad[0]
+
+
+def test_resume_reruns_rows_of_unknown_status_or_non_finite_numbers(tmp_path, monkeypatch):
+    """--resume keeps only rows it can trust: a status this runner does not give ('great') or an ok row
+    whose ISE is NaN is run again, and its row replaced by the real one."""
+    import math
+
+    out = tmp_path / "r"
+    specs = _specs()[:3]
+    first = sweep(specs, out, grid="g", progress=False)
+    rf = ResultsFile(out / "runs.csv")
+    tampered = [dict(r) for r in rf.read()]
+    tampered[0]["status"] = "great"
+    tampered[1]["ise"] = math.nan
+    rf.start(tampered)
+    calls = []
+    real = sweep_mod._work
+    monkeypatch.setattr(sweep_mod, "_work", lambda s, k: (calls.append(s.run_id()), real(s, k))[1])
+    rows = sweep(specs, out, grid="g", resume=True, progress=False)
+    assert sorted(calls) == sorted(r["run_id"] for r in tampered[:2])
+    assert _stable(rows) == _stable(first)

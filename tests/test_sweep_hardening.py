@@ -24,8 +24,9 @@ ENV = "EDDM_SWEEP_TEST_DIR"
 """Folder where the fake run functions below find their modes and leave their pids."""
 TINY_GRID = (
     '[base]\nlevels = "0,0;0.3,0.4"\nt_changes = [0.05]\nt_move = 0.2\n'
-    '[sweep]\nalgo = ["ctc-pid"]\nt_end = [0.3, 0.35]\n'
+    '[sweep]\nalgo = ["ctc-pid"]\nt_end = [0.75, 0.8]\n'
 )
+"""Two short runs that are still checked (they last 0.5 s after the move ends at 0.25 s)."""
 
 
 def tiny_specs(n: int = 4) -> list[RunSpec]:
@@ -34,7 +35,7 @@ def tiny_specs(n: int = 4) -> list[RunSpec]:
     return [
         RunSpec.make(
             "ctc-pid",
-            Scenario(levels=((0.0, 0.0), (0.3, 0.4)), t_changes=(0.05,), t_move=0.2 + 0.01 * i, t_end=0.3),
+            Scenario(levels=((0.0, 0.0), (0.3, 0.4)), t_changes=(0.05,), t_move=0.2 + 0.01 * i, t_end=0.8),
         )
         for i in range(n)
     ]
@@ -297,14 +298,14 @@ def _sweep_cli(grid: Path, out: Path, *extra: str) -> int:
 
 
 def test_exit_code_3_when_a_run_failed_or_is_unstable(tmp_path, monkeypatch, capsys):
-    """sweep exits 3 if any run failed or is unstable, 0 with --allow-failures or when all are ok."""
+    """sweep exits 3 if a run failed, is unstable or unchecked, 0 with --allow-failures or when all are ok."""
     grid = _grid(tmp_path)
     assert _sweep_cli(grid, tmp_path / "ok") == 0
-    for status in ("failed", "unstable"):
+    for status in ("failed", "unstable", "unchecked"):
 
         def bad_run(spec, status=status):
             result = run(spec)
-            if spec.scenario.t_end > 0.325:
+            if spec.scenario.t_end > 0.775:
                 result.status, result.reason = status, "made bad by the test"
             return result
 

@@ -49,9 +49,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bench.runner import RunSpec
+from bench.runner import RunSpec, is_checked, unchecked_reason
 from bench.study.perturbations import KINDS, NOMINAL_CLASS, Perturbations
 from models.errors import ConfigError
+from models.validation import check_output_name
 
 TOP_KEYS = ("name", "robots", "algorithms", "scenarios", "options", "montecarlo", "criteria", "cluster")
 MONTECARLO_KEYS = ("samples", "seed", "combined")
@@ -257,8 +258,7 @@ def parse_study(text: str, source: str = "<study>", default_name: str = "study")
     if unknown:
         raise ConfigError(f"{unknown[0]}: unknown top-level key of a study; valid: {', '.join(TOP_KEYS)}")
     name = data.get("name", default_name)
-    if not isinstance(name, str) or not name.strip():
-        raise ConfigError(f"name: must be a non-empty string, got {name!r}")
+    check_output_name("name", name, "results/robust/NAME")
     robots = _str_list(data, "robots", ["eddm"])
     algos = _algorithms(_str_list(data, "algorithms", ["paper"]))
     scenarios = data.get("scenarios", [{}])
@@ -332,6 +332,11 @@ def parse_study(text: str, source: str = "<study>", default_name: str = "study")
                         "perturbation "
                         "needs a scenario without one"
                     )
+                if not is_checked(sc):
+                    raise ConfigError(
+                        f"scenarios[{i}]: t_end: every run of a study must be checked, but "
+                        f"{unchecked_reason(sc)} (its runs would all be 'unchecked')"
+                    )
                 if criteria.settle_window >= sc.t_end:
                     raise ConfigError(
                         f"criteria.settle_window: {criteria.settle_window:g} s is not shorter than the run "
@@ -364,11 +369,8 @@ def parse_study(text: str, source: str = "<study>", default_name: str = "study")
 
 def load_study(path: str | Path) -> Study:
     """Read and validate a study file (ConfigError naming the file or the key on any problem)."""
+    from models.files import read_text
+
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ConfigError(f"study: file {path} not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"study: cannot read {path}: {exc}") from None
+    text = read_text(path, "study")
     return parse_study(text, str(path), path.stem)

@@ -24,8 +24,12 @@ from typing import Any
 
 import numpy as np
 
-from bench.runner import STATUSES
+from bench.runner import STATUSES as RUN_STATUSES
 from bench.study.perturbations import NOMINAL_CLASS
+
+STATUSES = tuple(s for s in RUN_STATUSES if s != "unchecked")
+"""The statuses a study's rows can have: every run status but 'unchecked' (a study refuses a scenario
+whose runs would not be checked, :func:`bench.study.spec.parse_study`)."""
 
 SUMMARY_FILE = "summary.json"
 SUCCESS_STATUSES = ("ok", "degraded")

@@ -70,7 +70,7 @@ class MpcConfig:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
-        set_(self, "N", check_int("N", self.N, 1, 10_000))
+        set_(self, "N", check_int("N", self.N, 2, 10_000, " (the prediction horizon: N >= delay + 2)"))
         set_(self, "Nu", check_int("Nu", self.Nu, 1, int(self.N), " (1 <= Nu <= N)"))
         set_(self, "psi", joint_values(self.psi, "psi", unit=" [1/rad^2]"))
         set_(self, "lam", joint_values(self.lam, "lam", unit=" [1/(N m)^2]"))
@@ -78,7 +78,12 @@ class MpcConfig:
             set_(self, "t_ref", check_float("t_ref", self.t_ref, 0.0, 1.0, False, True))
         check_flag("disturbance_model", self.disturbance_model)
         set_(self, "v_smoothing", check_float("v_smoothing", self.v_smoothing, 0.0, 1.0, False, True))
-        set_(self, "delay", check_int("delay", self.delay, 0, self.N - 2, " samples (0 <= delay <= N - 2)"))
+        set_(self, "delay", check_int("delay", self.delay, 0, None, " samples"))
+        if self.delay > self.N - 2:
+            raise ConfigError(
+                f"delay: the MPC models a delay of at most N - 2 = {self.N - 2} samples, got {self.delay}; "
+                f"use N >= {self.delay + 2}"
+            )
         set_(self, "nrlin", check_int("nrlin", self.nrlin, 1, 1_000_000))
         if self.npla_gain not in NPLA_GAINS:
             raise ConfigError(f"npla_gain: must be one of {', '.join(NPLA_GAINS)}, got {self.npla_gain!r}")
@@ -101,6 +106,24 @@ class MpcConfig:
         set_(self, "max_iter", check_int("max_iter", self.max_iter, 1, 10_000))
         check_flag("warm_start", self.warm_start)
         resolve_kernel(self.kernel)
+
+    def memory_bytes(self, n: int) -> int:
+        """An upper estimate of the controller's arrays for an arm of ``n`` joints [bytes].
+
+        The dense matrices grow with ``nN = n N`` (outputs over the horizon) and ``nv = n Nu``
+        (increments): the dynamic matrix and its products (nN x nv), the Hessian, ``L`` and ``Lam``
+        (nv x nv), the QP backend's KKT system ((nq + n_in)^2, nq = nv (+ n slacks), n_in = nv
+        (+ nN per soft output limit)), and per-sample linearisations (n nN). In doubles:
+        ``8 nN nv + 12 nv^2 + 6 (nq + n_in)^2 + 300 n nN``, fitted above measured peaks (growth of
+        ru_maxrss over two steps, proxsuite: EDDM N = Nu = 100 ... 800 at 22-36 nv^2, N = 800 / Nu = 100,
+        N = 1600 / Nu = 50, N = 2000 / Nu = 10, soft limits at N = Nu = 400 and N = 800 / Nu = 100;
+        Panda N = 200 / Nu = 100; MPC-NO and MPC-NPLa at or below MPC-NPLn).
+        """
+        nN, nv = n * self.N, n * self.Nu
+        limits = (self.y_min is not None) + (self.y_max is not None)
+        nq = nv + (n if limits else 0)
+        n_in = nv + nN * limits
+        return 8 * (8 * nN * nv + 12 * nv * nv + 6 * (nq + n_in) ** 2 + 300 * n * nN)
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> MpcConfig:
