@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -172,6 +173,8 @@ def parse_sets(items: list[str]) -> dict[str, Any]:
         key = key.strip()
         if not sep or not key.isidentifier():
             raise EddmError(f"set: must be KEY=VALUE with KEY a config field, got {item!r}")
+        if key in out:
+            raise EddmError(f"set: {key} is given twice (--set {key}=...); give each field once")
         try:
             value = tomllib.loads(f"v = {text.strip()}")["v"]
         except tomllib.TOMLDecodeError:
@@ -180,6 +183,19 @@ def parse_sets(items: list[str]) -> dict[str, Any]:
             raise EddmError(f"set: {key}: a table is not a config value, got {text!r}")
         out[key] = tuple(value) if isinstance(value, list) else value
     return out
+
+
+_FIELD_FLAGS = {
+    "t_ref": "tref",
+    "t_f": "tf",
+    "du_max": "du-max",
+    "y_min": "y-min",
+    "y_max": "y-max",
+    "disturbance_model": "no-disturbance-model",
+    "delay_aware": "delay-unaware",
+    "anti_windup": "anti-windup",
+}
+"""The `run` option that sets each controller field whose option name is not the field's."""
 
 
 def spec_from_args(a: argparse.Namespace):
@@ -211,6 +227,13 @@ def spec_from_args(a: argparse.Namespace):
         if not realtime:
             raise EddmError("compute-scale: applies to a real-time run (--delay measured or --delay-trace FILE)")
         kwargs["compute_scale"] = a.compute_scale
+    has_zu = "Zu" in kwargs["dist"].split("+")
+    for flag, value in (("zu-torque", a.zu_torque), ("zu-joint", a.zu_joint)):
+        if value is not None and not has_zu:
+            raise EddmError(
+                f"{flag}: sets the Zu disturbance, but --dist {kwargs['dist']} has no Zu, so it would not "
+                f"act; add Zu to --dist or leave --{flag} out"
+            )
     if a.zu_torque is not None:
         kwargs["zu_torque"] = a.zu_torque
     if a.zu_joint is not None:
@@ -251,7 +274,14 @@ def spec_from_args(a: argparse.Namespace):
         opts["delay_aware"] = False
     if a.anti_windup:
         opts["anti_windup"] = True
-    opts.update(parse_sets(a.set))
+    sets = parse_sets(a.set)
+    both = sorted(set(sets) & set(opts))
+    if both:
+        flag = _FIELD_FLAGS.get(both[0], both[0])
+        raise EddmError(
+            f"{both[0]}: given twice, by --{flag} and by --set {both[0]}=...; give it once (neither wins)"
+        )
+    opts.update(sets)
     spec = RunSpec.make(a.algo, scen, **opts)
     spec.resolved()
     from controllers.registry import make_config
@@ -272,9 +302,7 @@ def _cmd_run(a: argparse.Namespace) -> int:
     result = run(spec)
     m = result.metrics
     if a.rrd or a.spawn:
-        from bench import rerun_log
-
-        rerun_log.log_run(result, rrd=a.rrd, spawn=a.spawn)
+        _log_rerun(result, a.rrd, a.spawn)
     if a.json:
         doc = {
             "status": result.status,
@@ -321,23 +349,61 @@ def _cmd_run(a: argparse.Namespace) -> int:
     return RUN_EXIT_OK if result.status in ("ok", "degraded") else RUN_EXIT_BAD_RUN
 
 
+def _log_rerun(result, rrd: str | None, spawn: bool) -> None:  # noqa: ANN001 - a RunResult
+    """Save the run's recording to ``rrd`` and/or stream it to a viewer.
+
+    The file is encoded in memory and written by this process through a temporary file beside it
+    (Rerun's own file writer logs a full disk to stderr and may stall), so that a failed write (a
+    full disk, a folder gone) is one EddmError naming --rrd and leaves neither a partial file nor
+    a changed one.
+    """
+    from bench import rerun_log
+
+    if not rrd or spawn:
+        rerun_log.log_run(result, rrd=rrd, spawn=spawn)
+        return
+    rr = rerun_log._rerun()
+    rec = rr.RecordingStream(rerun_log.app_id(result.spec.scenario.robot), recording_id=result.spec.run_id())
+    memory = rec.memory_recording()
+    rerun_log.log_run(result, recording=rec)
+    data = memory.drain_as_bytes()
+    rec.disconnect()
+    target = Path(rrd)
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.part")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise EddmError(f"rrd: cannot write {target}: {exc.strerror or exc}; nothing was written") from None
+
+
 RUN_EXIT_OK = 0
 RUN_EXIT_BAD_RUN = 1
 RUN_EXIT_CODES = """\
 exit codes:
-  0  the run is ok or degraded (some torques from a fallback or a hold, counted in the output)
-  1  the run is unstable or failed (the status line says why)
-  2  bad input: options, robot, --rrd not writable; nothing is run
+  0    the run is ok or degraded (some torques from a fallback or a hold, counted in the output)
+  1    the run is unchecked (it ends too soon after its last move to check settling: the status
+       line names the shortest t_end that is checked), unstable or failed (the status line says why)
+  2    bad input: options, robot, memory above the cap, --rrd not writable; nothing is run (also
+       when --rrd cannot be written after the run, e.g. a full disk: no partial file is left)
+  141  stdout is a closed pipe (e.g. | head): stopped quietly
 """
 
 SWEEP_EXIT_BAD_RUNS = 3
 SWEEP_EXIT_CODES = """\
 exit codes:
   0    every run is ok or degraded (or --allow-failures)
-  2    bad input: grid, options, or --out (another grid's folder, in use by another sweep,
-       not writable, an unreadable runs.csv with --resume); nothing is run
-  3    some runs failed or are unstable (listed on stderr, recorded in runs.csv)
+  2    bad input: grid, options, a run's memory above the cap, or --out (another grid's folder,
+       in use by another sweep, not writable, an unreadable runs.csv with --resume); nothing is run
+  3    some runs failed, are unstable or unchecked (listed on stderr, recorded in runs.csv)
   130  interrupted by SIGINT (Ctrl-C), 143 by SIGTERM: finished runs are kept, continue with --resume
+  141  stdout is a closed pipe (e.g. | head): stopped quietly, finished runs are kept
 """
 
 
@@ -510,6 +576,8 @@ def _cmd_perf_peers(a: argparse.Namespace) -> int:
 
     robot = load_robot(a.robot)
     dist = a.dist if a.dist is not None else ("Cf+Zu" if robot.is_eddm else "nominal")
+    if a.dist is None and a.t_end is not None and a.t_end <= Scenario.zu_time:
+        dist = "Cf" if robot.is_eddm else dist  # the default Zu (from 1.25 s) would not act in a shorter run
     kwargs: dict[str, Any] = {"robot": robot.key, "dist": canonical_disturbance(dist, robot.key), "plant": a.plant}
     if a.tc is not None:
         kwargs["Tc"] = a.tc
@@ -570,6 +638,28 @@ def _cmd_figures(a: argparse.Namespace) -> int:
     return 0
 
 
+def add_max_memory(p: argparse.ArgumentParser) -> None:
+    """The --max-memory option: the per-run memory cap [GB] (bench.runner.memory_cap)."""
+    from bench.runner import DEFAULT_MEMORY_CAP_GB, MEMORY_CAP_ENV
+
+    p.add_argument(
+        "--max-memory", type=float, default=None, metavar="GB",
+        help=f"refuse a run whose estimated memory exceeds GB gigabytes (default {DEFAULT_MEMORY_CAP_GB:g}, "
+        f"or the environment variable {MEMORY_CAP_ENV}); checked before anything runs",
+    )
+
+
+def _set_max_memory(gb: float | None) -> None:
+    """Apply --max-memory for this command and its worker processes (through the environment)."""
+    from bench.runner import MEMORY_CAP_ENV
+
+    if gb is None:
+        return
+    if not (math.isfinite(gb) and gb > 0):
+        raise EddmError(f"max-memory: must be a number of GB > 0, got {gb}")
+    os.environ[MEMORY_CAP_ENV] = repr(float(gb))
+
+
 def _output_file_arg(text: str) -> str:
     """argparse type of an output file, checked writable when the arguments are parsed (before any run)."""
     try:
@@ -614,6 +704,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="print one JSON object")
     r.add_argument("--rrd", default=None, help="save a Rerun recording to this file")
     r.add_argument("--spawn", action="store_true", help="stream to a Rerun viewer")
+    add_max_memory(r)
     r.set_defaults(func=_cmd_run)
 
     s = sub.add_parser(
@@ -663,6 +754,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="dask: import this module on every worker (users' controllers), repeatable",
     )
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_max_memory(s)
     s.set_defaults(func=_cmd_sweep)
 
     t = sub.add_parser("tables", help="print Tables 1-5 from sweep results")
@@ -710,7 +802,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--only", default=None, help="--peers: comma-separated controllers (labels or algorithms)")
     f.add_argument("--refs", default="cubic,step", help="--peers: references (default cubic,step)")
     f.add_argument("--robot", default="eddm", help="--peers: the arm (default eddm)")
-    f.add_argument("--dist", default=None, help="--peers: disturbance (EDDM default Cf+Zu, arms nominal)")
+    f.add_argument(
+        "--dist", default=None,
+        help="--peers: disturbance (EDDM default Cf+Zu, or Cf with --t-end <= 1.25 s; arms nominal)",
+    )
     f.add_argument("--tc", type=float, default=None, help="--peers: sampling period [s] (default 0.005)")
     f.add_argument("--t-end", type=float, default=None, help="--peers: simulation horizon [s] (default 2.5)")
     f.add_argument("--plant", default="mujoco", choices=PLANTS, help="--peers: plant (default mujoco)")
@@ -757,10 +852,29 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "jobs", 1) is not None and getattr(args, "jobs", 1) < 1:
         parser.error(f"--jobs: must be a whole number >= 1, got {args.jobs}")
     try:
-        return int(args.func(args) or 0)
+        _set_max_memory(getattr(args, "max_memory", None))
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # here, so that a closed pipe is seen now and not at interpreter exit
+        return code
     except EddmError as exc:
         sys.stderr.write(f"error: {exc}\n")
         return 2
     except KeyboardInterrupt:
         sys.stderr.write("interrupted; finished runs are kept (use --resume)\n")
         return 130
+    except BrokenPipeError:  # `... | head`: the reader has gone; stop quietly, as Unix tools do
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
+
+
+EXIT_BROKEN_PIPE = 128 + 13
+"""Exit code when stdout is a pipe whose reader has gone (128 + SIGPIPE: as a Unix tool killed by it)."""
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush does not raise again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass

@@ -70,6 +70,11 @@ def triple_pole_gains(
     return tuple(3.0 * v * v for v in a), tuple(3.0 * v for v in a), tuple(v**3 for v in a)
 
 
+MAX_ALPHA = 1e5  # [1/s]
+"""Largest pole magnitude accepted: far beyond any sampling rate here (Tc >= 1e-4 s, Nyquist 3e4 rad/s),
+and small enough that ki = alpha^3 stays a finite float (1e308 overflowed)."""
+
+
 @dataclass(frozen=True)
 class CtcPidConfig:
     """Settings of CTC-PID (40); defaults are the paper's Table 3 tuning."""
@@ -87,7 +92,13 @@ class CtcPidConfig:
     the EDDM arm, the same numbers bit for bit) or 'auto' (compiled when numba is installed)."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "alpha", joint_values(self.alpha, "alpha", unit=" [1/s]"))
+        alpha = joint_values(self.alpha, "alpha", unit=" [1/s]")
+        if max(alpha) > MAX_ALPHA:
+            raise ConfigError(
+                f"alpha: each value must be in (0, {MAX_ALPHA:g}] [1/s] (its cube is the integral gain), "
+                f"got {self.alpha!r}"
+            )
+        object.__setattr__(self, "alpha", alpha)
         resolve_kernel(self.kernel)
         check_flag("coulomb_compensation", self.coulomb_compensation)
         check_flag("anti_windup", self.anti_windup)

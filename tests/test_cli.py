@@ -86,7 +86,7 @@ def test_bad_grid_file_leaves_nothing_written(tmp_path, capsys):
 def test_out_folder_of_another_grid_is_refused(tmp_path, capsys):
     """Sweeping into a folder that holds another grid's results is a one-line error, exit 2."""
     g1, g2 = tmp_path / "a.toml", tmp_path / "b.toml"
-    short = 't_end = 0.2\nlevels = "0,0;0.1,0.1"\nt_changes = [0.05]\nt_move = 0.1\n'
+    short = 't_end = 0.65\nlevels = "0,0;0.1,0.1"\nt_changes = [0.05]\nt_move = 0.1\n'  # checked
     g1.write_text(f'[base]\n{short}[sweep]\nalgo = ["ctc-pid"]\n')
     g2.write_text(f'[base]\n{short}[sweep]\nalgo = ["ctc-pid2dof"]\n')
     out = tmp_path / "o"
@@ -95,3 +95,84 @@ def test_out_folder_of_another_grid_is_refused(tmp_path, capsys):
     assert main(["sweep", "--grid", str(g2), "--out", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "out:" in err and "different grid" in err
+
+
+SHORT_RUN = ["--t-end", "0.3", "--changes", "0.05", "--levels", "0,0;0.3,0.4"]
+"""A run too short to be checked (its move ends at 0.55 s)."""
+
+
+def test_an_unchecked_run_exits_1_and_says_the_t_end_that_checks(capsys):
+    """`run` exits 0 only for a checked run: an unchecked one exits 1, its status line naming t_end."""
+    assert main(["run", "--algo", "ctc-pid", *SHORT_RUN]) == 1
+    out = capsys.readouterr().out
+    assert (
+        "status   unchecked: settling and saturation not checked: the last reference move ends at 0.55 s"
+        in out
+    )
+    assert "t_end >= 1.05 s is checked" in out
+
+
+def test_a_closed_stdout_pipe_ends_quietly(tmp_path):
+    """`run --json | head -c 10` and `golden --results DIR | head -1`: the reader has gone, the command
+    stops without a traceback or any text, with 141 (128 + SIGPIPE) as a Unix tool killed by it."""
+    from bench.runner import RunSpec
+    from bench.scenarios import Scenario
+    from bench.sweep import sweep
+
+    one = Scenario(t_end=0.3, t_changes=(0.05,), levels=((0, 0), (0.3, 0.4)))
+    sweep(
+        [RunSpec.make("ctc-pid", one)], tmp_path / "res", progress=False
+    )  # golden: 74 lines of missing runs
+    golden = ["golden", "--results", str(tmp_path / "res")]
+    for args in (["run", "--algo", "ctc-pid", *SHORT_RUN, "--json"], golden):
+        p = subprocess.Popen(
+            [sys.executable, "-m", "bench", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+        )
+        p.stdout.close()
+        err = p.stderr.read().decode()
+        assert p.wait(timeout=120) == 141 and err == "", (args, err)
+
+
+def _full_disk_folder(tmp_path):
+    """A 64 KiB tmpfs (needs root; else None)."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(disk)], capture_output=True
+    )
+    return disk if mounted.returncode == 0 else None
+
+
+def test_rrd_on_a_full_disk_is_one_line_and_leaves_no_file(tmp_path, monkeypatch, capsys):
+    """A --rrd write that fails (ENOSPC, simulated; and on a real 64 KiB tmpfs when this test may mount
+    one) is one line naming --rrd, exit 2, with neither a partial file nor a changed existing one."""
+    import errno
+
+    import bench.cli as cli
+
+    target = tmp_path / "run.rrd"
+    target.write_bytes(b"old")
+    real_open = open
+
+    def full_open(path, mode="r", *a, **k):
+        if "w" in mode and str(path).endswith(".part"):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        return real_open(path, mode, *a, **k)
+
+    monkeypatch.setattr(cli, "open", full_open, raising=False)
+    assert main(["run", "--algo", "ctc-pid", *SHORT_RUN, "--rrd", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"error: rrd: cannot write {target}: No space left on device; nothing was written\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"] and target.read_bytes() == b"old"
+    monkeypatch.undo()
+    disk = _full_disk_folder(tmp_path)
+    if disk is None:
+        pytest.skip("cannot mount a tmpfs here (not root): the simulated ENOSPC above was checked")
+    try:
+        p = _cli("run", "--algo", "ctc-pid", *SHORT_RUN, "--rrd", str(disk / "x.rrd"))
+        assert p.returncode == 2 and p.stderr.endswith("No space left on device; nothing was written\n"), (
+            p.stderr
+        )
+        assert len(p.stderr.splitlines()) == 1 and list(disk.iterdir()) == []
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)

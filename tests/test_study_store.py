@@ -3,6 +3,7 @@
 import io
 import json
 import math
+import os
 import shutil
 
 import numpy as np
@@ -26,7 +27,7 @@ algorithms = ["ctc-pid", "mpc-npla"]
 levels = [[0.0, 0.0], [0.3, 0.4]]
 t_changes = [0.05]
 t_move = 0.15
-t_end = 0.3
+t_end = 0.7
 [montecarlo]
 samples = 4
 seed = 3
@@ -171,3 +172,72 @@ def test_bad_study_file_on_the_cli_is_one_line(tmp_path, capsys):
     assert err.count("\n") == 1 and "montecarlo.samples" in err
     assert not (tmp_path / "o").exists()
     assert main(["robust", "--study", str(path), "--engine", "pool", "--local", "2"]) == 2
+
+
+def test_a_full_disk_is_one_line_and_leaves_no_partial_part(tmp_path, monkeypatch, capsys):
+    """A part file that cannot be written (ENOSPC, simulated; and on a real 8 KiB tmpfs when this test may
+    mount one) ends `robust` with one line naming --out, exit 2, and no half-written file."""
+    import errno
+    import subprocess
+    import sys
+
+    path = tmp_path / "store.toml"
+    path.write_text(STUDY)
+    out = tmp_path / "out"
+
+    def full(table, where, **kw):
+        with open(where, "wb") as fh:  # a partial file, as a real full disk leaves
+            fh.write(b"PAR1")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(pq, "write_table", full)
+    args = ["robust", "--study", str(path), "--out", str(out), "--jobs", "1", "--quiet", "--no-source-check"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: out: cannot write to {out}: No space left on device;")
+    assert err.count("\n") == 1
+    assert not [p for p in out.rglob("*") if p.suffix == ".tmp" or p.name.endswith(".parquet")]
+    monkeypatch.undo()
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    if subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=8k", "tmpfs", str(disk)], capture_output=True
+    ).returncode:
+        pytest.skip("cannot mount a tmpfs here (not root): the simulated ENOSPC above was checked")
+    try:
+        p = subprocess.run(
+            [sys.executable, "-m", "bench", *args[:4], str(disk / "o"), *args[5:]],
+            capture_output=True,
+            text=True,
+        )
+        assert p.returncode == 2 and len(p.stderr.splitlines()) == 1, p.stderr
+        assert "No space left on device" in p.stderr
+        assert not [q for q in disk.rglob("*") if q.suffix == ".tmp"]
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)
+
+
+def test_an_engine_that_cannot_start_leaves_no_folder(tmp_path):
+    """An unreachable cluster (its start raises) is reported before the output folder exists; the engine
+    is closed."""
+
+    class Unreachable:
+        closed = False
+
+        def start(self):
+            raise ConfigError("engine: cannot reach the Dask scheduler at tcp://127.0.0.1:1")
+
+        def close(self):
+            Unreachable.closed = True
+
+    out = tmp_path / "out"
+    with pytest.raises(ConfigError, match="cannot reach"):
+        run_study(parse_study(STUDY), out, Unreachable(), progress=False)
+    assert not out.exists() and Unreachable.closed
+
+
+def test_a_report_of_no_results_writes_nothing(tmp_path):
+    """`robust --report nope` (a folder that is not there) is an error before any folder is made."""
+    with pytest.raises(ConfigError, match="^report: .*nope is not a folder of study results"):
+        write_report(tmp_path / "nope", tmp_path / "report")
+    assert list(tmp_path.iterdir()) == []

@@ -18,9 +18,15 @@ examples:
   python -m bench robust --report results/robust/eddm-robustness --report-out docs/robustness
   python -m bench robust --study FILE --replay BASE_ID/CLASS/INDEX --rrd worst.rrd
 
-exit codes: 0 done (failed or unstable runs are results, not errors); 2 bad input;
-130 interrupted by SIGINT, 143 by SIGTERM (finished rows are kept: continue with --resume)
+exit codes: 0 done (failed or unstable runs are results, not errors); 2 bad input (nothing is
+run or written), or --out / --report-out cannot be written (a full disk: the rows written
+before are kept, continue with --resume); 130 interrupted by SIGINT, 143 by SIGTERM (finished
+rows are kept: continue with --resume); 141 stdout is a closed pipe
 """
+
+
+MAX_TASK_SECONDS = 3600.0  # [s]
+"""Longest work per task accepted (--task-seconds)."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -71,6 +77,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--report-out", default=None, metavar="DIR", help="with --report: write here (default: DIR)"
     )
     p.add_argument("--no-replay", action="store_true", help="with --report: skip the worst-trajectory figure")
+    from bench.cli import add_max_memory
+
+    add_max_memory(p)
 
 
 def _raise_interrupt(signum: int, frame: object) -> None:
@@ -81,16 +90,28 @@ def _raise_interrupt(signum: int, frame: object) -> None:
 
 def main(a: argparse.Namespace) -> int:
     """Dispatch --study (run or --replay) and --report."""
+    import math
+
     from models.errors import ConfigError
 
     if a.report:
+        from bench.cli import check_output_dir
         from bench.study.report import write_report
 
-        for path in write_report(
-            Path(a.report), Path(a.report_out) if a.report_out else None, replay=not a.no_replay
-        ):
-            print(path)
+        if a.report_out:
+            check_output_dir(a.report_out, "report-out")
+        try:
+            for path in write_report(
+                Path(a.report), Path(a.report_out) if a.report_out else None, replay=not a.no_replay
+            ):
+                print(path)
+        except OSError as exc:
+            raise ConfigError(f"report-out: cannot write the report: {exc.strerror or exc}") from None
         return 0
+    if not (math.isfinite(a.task_seconds) and 0 < a.task_seconds <= MAX_TASK_SECONDS):
+        raise ConfigError(
+            f"task-seconds: must be a number in (0, {MAX_TASK_SECONDS:g}] [s], got {a.task_seconds}"
+        )
     from bench.study.engines import check_imports
     from bench.study.spec import load_study
 
@@ -100,8 +121,6 @@ def main(a: argparse.Namespace) -> int:
         study = study.with_samples(a.samples)
     if a.replay:
         return _replay(study, a.replay, a.rrd)
-    if a.task_seconds <= 0:
-        raise ConfigError(f"task-seconds: must be > 0, got {a.task_seconds}")
     from bench.study.driver import run_study
     from bench.study.engines import make_engine
     from bench.study.summary import format_summary
@@ -124,6 +143,15 @@ def main(a: argparse.Namespace) -> int:
         outcome = run_study(
             study, out, engine, resume=a.resume, progress=not a.quiet, task_seconds=a.task_seconds
         )
+    except OSError as exc:  # the disk filled, the folder went away: the part files written are kept
+        import errno
+
+        if exc.errno not in (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.ENOENT, errno.EIO):
+            raise
+        raise ConfigError(
+            f"out: cannot write to {out}: {exc.strerror or exc}; the rows written before are kept "
+            "(make room, then continue with --resume)"
+        ) from None
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
         print(

@@ -9,6 +9,7 @@ the engine's workers are up.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 import time
@@ -201,12 +202,18 @@ def run_study(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"out: {out} exists and is not a folder; choose another --out")
-    try:
+    t0 = time.monotonic()
+    session: dict[str, Any] = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    try:  # the engine first: a cluster that cannot be reached leaves no folder behind
+        session.update(engine.start())
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
+        engine.close()
         raise ConfigError(f"out: cannot create {out}: {exc.strerror}; choose another --out") from None
-    t0 = time.monotonic()
-    with locked(out):
+    except BaseException:
+        engine.close()
+        raise
+    with contextlib.closing(engine), locked(out):  # the engine also closes if the folder is refused
         store = StudyStore(out, study) if rows_per_part is None else StudyStore(out, study, rows_per_part)
         done = store.prepare(resume)
         batcher = Batcher(study, done, task_seconds, getattr(engine, "expected", None))
@@ -228,10 +235,8 @@ def run_study(
         }
         prov.pop("grid", None)
         prov.pop("grid_hash", None)
-        session: dict[str, Any] = {"started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
         complete = False
         try:
-            session.update(engine.start())
             prov["sessions"] = [*prov["sessions"], session]
             write_provenance(out, prov)
 

@@ -25,11 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from bench.runner import STATUSES
 from bench.study.perturbations import KINDS, NOMINAL_CLASS
 from bench.study.spec import Criteria, parse_study, study_order
 from bench.study.store import read_provenance, read_table, study_metadata
-from bench.study.summary import ranking, row_arrays, summarize
+from bench.study.summary import STATUSES, ranking, row_arrays, summarize
 from models.errors import ConfigError, EddmError
 
 LEADERBOARD_FILE = "leaderboard.md"
@@ -355,7 +354,8 @@ def write_report(
     """
     results = Path(results)
     out = Path(out) if out else results
-    out.mkdir(parents=True, exist_ok=True)
+    if not results.is_dir():
+        raise ConfigError(f"report: {results} is not a folder of study results (robust --out); give one")
     table = read_table(results)
     meta = study_metadata(results)
     criteria = Criteria(**json.loads(meta["criteria"]))
@@ -365,6 +365,7 @@ def write_report(
     if not summary:
         raise ConfigError(f"results: {results} holds no perturbed runs yet")
     cols = row_arrays(table, criteria)
+    out.mkdir(parents=True, exist_ok=True)  # only once the results are known to be readable
     classes = list(dict.fromkeys(g["perturbation"] for g in summary))
     algos = list(dict.fromkeys(g["algo"] for g in summary))
     slug = name.replace(" ", "_")

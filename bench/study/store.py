@@ -121,10 +121,15 @@ def _write_atomic(table, path: Path, row_group: int = ROW_GROUP) -> None:  # noq
     import pyarrow.parquet as pq
 
     tmp = path.with_name(path.name + ".tmp")
-    pq.write_table(table, tmp, row_group_size=row_group, compression="zstd")
-    with open(tmp, "rb") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        pq.write_table(table, tmp, row_group_size=row_group, compression="zstd")
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:  # a full disk: no half-written part is left beside the good ones
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
 
 
 def _part_files(out: Path) -> list[Path]:
@@ -317,5 +322,10 @@ def write_provenance(out: Path, doc: dict[str, Any]) -> None:
     """Write provenance.json atomically."""
     path = Path(out) / PROVENANCE_FILE
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=2, sort_keys=True, default=str) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(doc, indent=2, sort_keys=True, default=str) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
