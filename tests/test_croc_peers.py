@@ -269,7 +269,7 @@ def test_delay_and_step_reference_on_the_eddm(name):
     from bench.scenarios import Scenario
 
     sc = Scenario(
-        dist="Cf+Zu", ref="step", delay=1, t_end=0.6, t_changes=(0.05,), levels=((0, 0), (0.4, 0.3))
+        dist="Cf+Zu", ref="step", delay=1, t_end=0.6, t_changes=(0.05,), levels=((0, 0), (0.4, 0.3)), zu_time=0.3
     )
     res = run(RunSpec.make(name, sc))
     assert res.status == "ok", res.reason
@@ -291,7 +291,7 @@ def test_closed_loop_on_the_panda_at_1khz_tracks(menagerie, name):
         robot="menagerie:franka_emika_panda",
         dist="nominal",
         Tc=0.001,
-        t_end=1.0,
+        t_end=1.15,
         t_changes=(0.15,),
         levels=levels,
     )
@@ -308,7 +308,7 @@ def test_perf_peers_rows_carry_the_algo_names(menagerie, capsys):
     from bench.cli import main
 
     argv = [
-        "perf", "--peers", "--robot", "menagerie:franka_emika_panda", "--tc", "0.005", "--t-end", "0.2",
+        "perf", "--peers", "--robot", "menagerie:franka_emika_panda", "--tc", "0.005", "--t-end", "1.2",
         "--refs", "cubic", "--no-arms", "--json", "--timed-runs", "2",
         "--only", "mpc-npln,crocoddyl-fddp,crocoddyl-boxfddp,mim-sqp,mim-csqp",
     ]  # fmt: skip

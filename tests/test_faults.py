@@ -128,7 +128,8 @@ def test_nan_jacobian_leaves_only_the_hold_and_is_unstable(monkeypatch, algo):
         B[:] = np.nan
 
     monkeypatch.setattr("controllers.mpc.prediction.jacobians_into", nan_jacobians)
-    result = run(RunSpec.make(algo, Scenario(dist="Cf+Zu"), solver="proxsuite"))
+    qp = {"solver": "proxsuite"} if algo != "mpc-npla" else {}  # MPC-NPLa takes no QP solver
+    result = run(RunSpec.make(algo, Scenario(dist="Cf+Zu"), **qp))
     n = result.metrics["samples"]
     assert result.status == "unstable", (result.status, result.reason)
     assert "after settling" in result.reason

@@ -23,16 +23,16 @@ from bench.workers import supervisor as worker_supervisor
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = {"levels": ((0.0, 0.0), (0.3, 0.4)), "t_changes": (0.05,), "t_move": 0.2}
 GRID = (
-    '[base]\nlevels = "0,0;0.3,0.4"\nt_changes = [0.05]\nt_move = 0.2\nt_end = 0.3\n'
+    '[base]\nlevels = "0,0;0.3,0.4"\nt_changes = [0.05]\nt_move = 0.2\nt_end = 0.75\n'
     "[sweep]\nalgo = [{algos}]\n"
 )
 
 
 def _specs(bad: str) -> list[RunSpec]:
     """The misbehaving run first, then two plain ones (with one job they run after it, in new workers)."""
-    return [RunSpec.make(bad, Scenario(**SHORT, t_end=0.3))] + [
-        RunSpec.make("ctc-pid", Scenario(**SHORT, t_end=t)) for t in (0.3, 0.35)
-    ]
+    return [RunSpec.make(bad, Scenario(**SHORT, t_end=0.75))] + [
+        RunSpec.make("ctc-pid", Scenario(**SHORT, t_end=t)) for t in (0.75, 0.8)
+    ]  # short runs that are still checked (0.5 s after the move)
 
 
 def _alive(pid: int) -> bool:
